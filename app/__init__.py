@@ -1,0 +1,1 @@
+"""Composition: runtime loop, scenarios, experiments, CLI and the viser console."""
