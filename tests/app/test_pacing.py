@@ -1,0 +1,62 @@
+"""The pacer against a simulated clock: deadlines, skipped periods, real-time factor."""
+
+import pytest
+
+from app.pacing import Pacer
+
+
+class FakeClock:
+    """A wall clock that only moves when the loop works or sleeps."""
+
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+    def sleep(self, dt):
+        self.now += dt
+
+
+def test_on_time_loop_is_paced_at_the_period():
+    clock = FakeClock()
+    pacer = Pacer(0.005, clock=clock, sleep=clock.sleep)
+    starts = []
+    for _ in range(100):
+        pacer.wait()
+        starts.append(clock.now)
+        clock.now += 0.001  # 1 ms of work per 5 ms tick
+    gaps = [b - a for a, b in zip(starts, starts[1:], strict=False)]
+    assert gaps == pytest.approx([0.005] * 99)
+    stats = pacer.stats()
+    assert stats.overruns == 0
+    assert stats.lateness_p99_ms == pytest.approx(0.0, abs=1e-9)
+    assert stats.real_time_factor == pytest.approx(1.0, rel=1e-9)
+
+
+def test_overrun_skips_missed_periods_and_never_bursts():
+    clock = FakeClock()
+    pacer = Pacer(0.005, clock=clock, sleep=clock.sleep)
+    pacer.wait()
+    clock.now += 0.0125  # one tick takes 12.5 ms: deadlines at 5 and 10 ms are missed
+    pacer.wait()
+    assert pacer.overruns == 1  # 12.5 ms late by 7.5 ms against the 5 ms deadline: one skip
+    t_second = clock.now
+    pacer.wait()
+    # next deadline is 15 ms: the loop sleeps, it does not run back-to-back to catch up
+    assert clock.now == pytest.approx(0.015)
+    assert clock.now > t_second
+
+
+def test_speed_zero_runs_free_and_rejects_bad_arguments():
+    clock = FakeClock()
+    pacer = Pacer(0.005, speed=0.0, clock=clock, sleep=clock.sleep)
+    for _ in range(10):
+        pacer.wait()
+        clock.now += 0.0001
+    assert clock.now == pytest.approx(0.001)
+    assert pacer.stats().real_time_factor == pytest.approx(50.0, rel=1e-6)
+    with pytest.raises(ValueError):
+        Pacer(0.0)
+    with pytest.raises(ValueError):
+        Pacer(0.005, speed=-1.0)
