@@ -1,0 +1,62 @@
+"""Injected wrench profiles: exact values in sim time, ramps instead of jumps, refusals."""
+
+import numpy as np
+import pytest
+
+from app.injection import InjectionError, WrenchInjector
+
+W = np.array([20.0, 0.0, 0.0, 0.0, 0.0, 2.0])
+
+
+def test_step_pulse_ramp_values():
+    inj = WrenchInjector()
+    inj.apply("step", W, t=1.0)
+    assert np.allclose(inj.wrench(1.0), W) and np.allclose(inj.wrench(50.0), W)
+    inj.apply("pulse", 2 * W, t=2.0, duration=0.5)
+    assert np.allclose(inj.wrench(2.49), 2 * W) and np.allclose(inj.wrench(2.5), 0.0)
+    inj.apply("ramp", W, t=3.0, duration=2.0)
+    assert np.allclose(inj.wrench(4.0), 0.5 * W) and np.allclose(inj.wrench(9.0), W)
+
+
+def test_release_and_drag_end_ramp_to_zero_without_a_jump():
+    inj = WrenchInjector()
+    inj.apply("step", W, t=0.0)
+    inj.release(t=1.0)
+    rt = inj.limits.release_time
+    assert np.allclose(inj.wrench(1.0), W)
+    assert np.allclose(inj.wrench(1.0 + rt / 2), W / 2)
+    assert np.allclose(inj.wrench(1.0 + rt), 0.0)
+    inj.drag(W, t=2.0, owner="a")
+    inj.end_drag(t=2.0, owner="b")  # another client cannot end a's drag
+    assert np.allclose(inj.wrench(2.0 + rt), W)
+    inj.end_drag(t=3.0, owner="a")
+    assert np.allclose(inj.wrench(3.0 + rt / 4), 0.75 * W)
+    assert np.allclose(inj.wrench(3.0 + rt), 0.0)
+
+
+def test_hold_freezes_the_ramp_in_progress():
+    inj = WrenchInjector()
+    inj.apply("ramp", W, t=0.0, duration=1.0)
+    inj.apply("hold", None, t=0.25)
+    assert np.allclose(inj.wrench(10.0), 0.25 * W)
+
+
+@pytest.mark.parametrize(
+    ("profile", "wrench", "duration"),
+    [
+        ("zap", W, 0.0),
+        ("step", [np.nan, 0, 0, 0, 0, 0], 0.0),
+        ("step", [np.inf, 0, 0, 0, 0, 0], 0.0),
+        ("step", [1, 2, 3], 0.0),
+        ("step", ["a"] * 6, 0.0),
+        ("step", [1000, 0, 0, 0, 0, 0], 0.0),
+        ("pulse", W, 0.0),
+        ("ramp", W, float("nan")),
+    ],
+)
+def test_bad_requests_are_refused_and_change_nothing(profile, wrench, duration):
+    inj = WrenchInjector()
+    inj.apply("step", W, t=0.0)
+    with pytest.raises(InjectionError):
+        inj.apply(profile, wrench, t=1.0, duration=duration)
+    assert np.allclose(inj.wrench(5.0), W)
