@@ -10,4 +10,11 @@ class ParameterError(ControlError):
 
 
 class SensorDataError(ControlError):
-    """A sensor sample is non-finite, stale or otherwise unusable; it is never read as zero."""
+    """A sensor sample is unusable; it is never read as zero force.
+
+    ``reason`` is one of ``non_finite``, ``stale``, ``frozen``, ``saturated``.
+    """
+
+    def __init__(self, message: str, reason: str = "non_finite"):
+        super().__init__(message)
+        self.reason = reason

@@ -1,0 +1,247 @@
+"""Adaptive robust sliding-mode control (ARSMC) per leg, paper Eqs. 26-36, vectorised over legs.
+
+Model per leg (Eq. 26), with x = leg length [m] and u = leg force [N], positive extending::
+
+    M x'' = u + Delta,    |Delta + u_ff| <= D          (M > 0 unknown, constant)
+
+``u_ff`` is the nominal-model feed-forward the app passes per tick: the leg-space nominal
+bias/gravity force ``n_nom`` (the same nominal model the inverse-dynamics baseline gets, for
+a fair comparison) and optionally the off-diagonal inertia coupling ``(M_nom - diag) x_d''``.
+Only what the nominal model misses, ``Delta + u_ff``, must be covered by the robust term.
+
+Sign derivation (corrects Eqs. 28 and 31)
+-----------------------------------------
+e = x_d - x,  s = e' + c e,  w = x_d'' + c e'   (Eq. 28 writes x_d where x_d'' is meant)::
+
+    M s' = M (x_d'' - x'' + c e') = M w - u - Delta
+
+Lyapunov function (Eq. 29) with Mtilde = M - Mhat (so Mtilde' = -Mhat')::
+
+    V  = 1/2 M s^2 + 1/(2 upsilon) Mtilde^2
+    V' = s (M w - u - Delta) - (1/upsilon) Mtilde Mhat'
+
+Control law (Eq. 31 with the sign of the robust term corrected, plus the feed-forward)::
+
+    u = Mhat w + k s + eta G(s) + u_ff
+
+    V' = -k s^2 - eta s G(s) - s (Delta + u_ff) + Mtilde (s w - Mhat'/upsilon)
+
+Adaptive law (Eq. 33): Mhat' = upsilon s w cancels the last term, leaving, for G = sgn,
+``V' <= -k s^2 - (eta - D)|s| <= -k s^2`` when ``eta >= D``. Eq. 31's ``-eta sgn(s)`` would
+give ``+eta |s|``, which no choice of eta can make negative. With the projection of Eq. 35
+(Mhat' = 0 at M_max when the rate is > 0, at M_min when it is < 0) the term left over is
+``Mtilde s w <= 0`` provided the true M lies in [M_min, M_max], so the bound survives.
+
+With the sigmoid of Eq. 36, G(s) = (1 - e^{-a s})/(1 + e^{-a s}) = tanh(a s / 2) (computed
+as tanh: no overflow), ``s G(s) = |s| tanh(a|s|/2)`` and V' <= 0 only outside the boundary
+layer where ``k |s| + eta tanh(a |s| / 2) >= D``; s is ultimately bounded by that width.
+
+Discretisation (one call per control tick dt): u uses the current Mhat; then
+``Mhat <- clip(Mhat + dt * upsilon s w, M_min, M_max)``. For an explicit Euler step this clip
+is exactly Eq. 35's projection followed by the clip (a rate pushing outward at a bound gives
+an increment that the clip removes), so it is implemented as the clip alone.
+
+Units. The paper's gains read in N, mm, s. With x in mm: s [mm/s], w [mm/s^2]. Converted
+once to SI (s [m/s], w [m/s^2]): c = 20 1/s (unchanged); k = 2 N/(mm/s) = 2000 N*s/m;
+eta = 5 N; a = 10 1/(mm/s) = 1e4 s/m. For Mhat in kg, Mhat' = upsilon s w means
+upsilon [kg/s / (mm/s * mm/s^2)] = [kg*s^2/mm^2] = 1e6 [kg*s^2/m^2], so upsilon = 100 ->
+1e8 kg*s^2/m^2 (a choice: reading Mhat in the paper's consistent N-mm mass unit, N*s^2/mm =
+1000 kg, would give 1e11; reading the gains as SI would give 100). M_min, M_max, Mhat0 are
+not in the paper: [1, 100] kg and 10 kg are our choice, of the order of the per-leg
+effective inertia of a 100 kg-class platform carrying the 52.68 kg segment.
+
+Discrete-time caveat: u acts on the velocity error with gain ``k + Mhat c``, so a tick dt
+puts the velocity-loop pole near ``1 - (k + Mhat c) dt / M``; stability needs
+``(k + Mhat c) dt / M < 2``. At dt = 5 ms with the paper's k = 2000 N*s/m, c = 20 1/s and
+Mhat up to M_max = 100 kg that is M > 10 kg per leg (measured on a 1-DOF mass: 8 kg
+diverges, 10 kg holds); a 1 ms tick relaxes it fivefold. Lower M_max or k for light legs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from control.errors import ControlError, ParameterError
+
+_PER_MM = 1000.0  # paper length unit [mm] per SI unit [m]
+
+
+@dataclass(frozen=True)
+class ArsmcParams:
+    """ARSMC gains, shared by all legs (SI). Defaults are :meth:`paper_defaults`.
+
+    Attributes:
+        c: Sliding-surface slope [1/s] (error pole -c on the surface).
+        k: Linear reaching gain [N*s/m].
+        eta: Robust (switching) gain [N]; must cover the unmodelled force bound D.
+        upsilon: Inertia adaptation gain [kg*s^2/m^2] (the paper's Upsilon; not the
+            fractional order gamma).
+        a: Sigmoid steepness [s/m]; G(s) = tanh(a s / 2).
+        m_min: Lower bound of the inertia estimate [kg], > 0.
+        m_max: Upper bound of the inertia estimate [kg].
+        m_hat0: Initial inertia estimate [kg], in [m_min, m_max].
+    """
+
+    c: float = 20.0
+    k: float = 2000.0
+    eta: float = 5.0
+    upsilon: float = 1e8
+    a: float = 1e4
+    m_min: float = 1.0
+    m_max: float = 100.0
+    m_hat0: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in ("c", "k", "eta", "upsilon", "a", "m_min", "m_max", "m_hat0"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float | np.number):
+                raise ParameterError(f"{name} must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ParameterError(f"{name} must be finite, got {value}")
+            object.__setattr__(self, name, float(value))
+        for name in ("c", "k", "eta", "upsilon", "a", "m_min"):
+            if getattr(self, name) <= 0.0:
+                raise ParameterError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.m_min >= self.m_max:
+            raise ParameterError(f"m_min ({self.m_min}) must be < m_max ({self.m_max})")
+        if not self.m_min <= self.m_hat0 <= self.m_max:
+            raise ParameterError(
+                f"m_hat0 ({self.m_hat0}) must be in [m_min, m_max] = [{self.m_min}, {self.m_max}]"
+            )
+
+    @classmethod
+    def from_paper_units(
+        cls,
+        c: float = 20.0,
+        eta: float = 5.0,
+        k: float = 2.0,
+        upsilon: float = 100.0,
+        a: float = 10.0,
+        m_min: float = 1.0,
+        m_max: float = 100.0,
+        m_hat0: float = 10.0,
+    ) -> ArsmcParams:
+        """From the paper's units: c [1/s], eta [N], k [N/(mm/s)], upsilon [kg*s^2/mm^2],
+        a [1/(mm/s)], masses [kg]."""
+        return cls(
+            c=c,
+            k=k * _PER_MM,
+            eta=eta,
+            upsilon=upsilon * _PER_MM**2,
+            a=a * _PER_MM,
+            m_min=m_min,
+            m_max=m_max,
+            m_hat0=m_hat0,
+        )
+
+    @classmethod
+    def paper_defaults(cls) -> ArsmcParams:
+        """c = 20, eta = 5, k = 2, Upsilon = 100, a = 10 (paper, "Experimental settings")."""
+        return cls.from_paper_units()
+
+    def to_paper_units(self) -> dict[str, float]:
+        """The values in the paper's units (inverse of :meth:`from_paper_units`)."""
+        return {
+            "c": self.c,
+            "eta": self.eta,
+            "k": self.k / _PER_MM,
+            "upsilon": self.upsilon / _PER_MM**2,
+            "a": self.a / _PER_MM,
+            "m_min": self.m_min,
+            "m_max": self.m_max,
+            "m_hat0": self.m_hat0,
+        }
+
+
+class ArsmcState(NamedTuple):
+    """Adaptive state: per-leg inertia estimate Mhat [kg], shape (n_legs,)."""
+
+    m_hat: np.ndarray
+
+
+def initial_state(params: ArsmcParams, n_legs: int = 6) -> ArsmcState:
+    return ArsmcState(np.full(n_legs, params.m_hat0))
+
+
+def sigmoid(a: float, s: np.ndarray) -> np.ndarray:
+    """Eq. 36, G(s) = (1 - e^{-a s}) / (1 + e^{-a s}) = tanh(a s / 2), overflow-free."""
+    return np.tanh(0.5 * a * s)
+
+
+def arsmc_step(
+    params: ArsmcParams,
+    state: ArsmcState,
+    x: np.ndarray,
+    x_dot: np.ndarray,
+    x_d: np.ndarray,
+    x_d_dot: np.ndarray,
+    x_d_ddot: np.ndarray,
+    u_ff: np.ndarray,
+    dt: float,
+) -> tuple[np.ndarray, ArsmcState, np.ndarray]:
+    """One control tick for all legs.
+
+    Args:
+        params: Gains.
+        state: Current Mhat (n_legs,).
+        x, x_dot: Measured leg lengths [m] and rates [m/s].
+        x_d, x_d_dot, x_d_ddot: Desired leg lengths [m], rates [m/s], accelerations [m/s^2].
+        u_ff: Nominal-model feed-forward leg forces [N] (e.g. n_nom).
+        dt: Tick [s] over which Mhat is integrated.
+
+    Returns:
+        ``(u, new_state, s)``: leg forces [N] (positive extends), new state, sliding
+        variable s [m/s].
+
+    Raises:
+        ControlError: non-positive dt, wrong shapes or non-finite inputs (state unchanged).
+    """
+    if not dt > 0.0 or not math.isfinite(dt):
+        raise ControlError(f"dt must be finite and > 0 [s], got {dt!r}")
+    p = params
+    m_hat = state.m_hat
+    try:
+        e_dot = np.subtract(x_d_dot, x_dot)
+        s = e_dot + p.c * np.subtract(x_d, x)
+        w = x_d_ddot + p.c * e_dot
+        u = m_hat * w + p.k * s + p.eta * np.tanh(0.5 * p.a * s) + u_ff
+    except ValueError as exc:  # broadcasting failure
+        raise ControlError(f"ARSMC inputs must have shape {m_hat.shape}: {exc}") from None
+    if u.shape != m_hat.shape:
+        raise ControlError(f"inputs must have shape {m_hat.shape}, got {u.shape}")
+    # u is linear in every input with a non-zero coefficient: non-finite iff one of them is.
+    if not math.isfinite(u @ u):
+        raise ControlError("non-finite ARSMC input")
+    m_hat = np.minimum(np.maximum(m_hat + (p.upsilon * dt) * (s * w), p.m_min), p.m_max)
+    return u, ArsmcState(m_hat), s
+
+
+class ArsmcController:
+    """Thin stateful wrapper around :func:`arsmc_step`."""
+
+    def __init__(self, params: ArsmcParams, n_legs: int = 6) -> None:
+        if isinstance(n_legs, bool) or not isinstance(n_legs, int) or n_legs < 1:
+            raise ParameterError(f"n_legs must be a positive integer, got {n_legs!r}")
+        self.params = params
+        self.state = initial_state(params, n_legs)
+        self.s = np.zeros(n_legs)
+
+    def step(self, x, x_dot, x_d, x_d_dot, x_d_ddot, u_ff, dt: float) -> np.ndarray:
+        u, self.state, self.s = arsmc_step(
+            self.params, self.state, x, x_dot, x_d, x_d_dot, x_d_ddot, u_ff, dt
+        )
+        return u
+
+    def reset(self) -> None:
+        """Mhat back to m_hat0."""
+        self.state = initial_state(self.params, self.state.m_hat.shape[0])
+        self.s = np.zeros_like(self.s)
+
+    def retune(self, params: ArsmcParams) -> None:
+        """New gains at a tick boundary; Mhat is kept (clipped into the new bounds)."""
+        self.state = ArsmcState(np.clip(self.state.m_hat, params.m_min, params.m_max))
+        self.params = params
