@@ -141,8 +141,9 @@ class StewartGeometry:
         for name, value in scalars.items():
             if value <= 0.0:
                 raise GeometryError(f"{name} must be positive, got {value}")
-        if not all(math.isfinite(v) for v in self.payload_com_in_sensor + self.face_in_sensor):
-            raise GeometryError("payload_com_in_sensor and face_in_sensor must be finite")
+        vectors = self.payload_size + self.payload_com_in_sensor + self.face_in_sensor
+        if not all(math.isfinite(v) for v in vectors):
+            raise GeometryError("payload_size, payload_com_in_sensor, face_in_sensor: not finite")
         if min(self.payload_size) <= 0.0:
             raise GeometryError(f"payload_size must be positive, got {self.payload_size}")
         if self.base_pair_half_angle_deg >= 60.0 or self.platform_pair_half_angle_deg >= 60.0:
@@ -156,6 +157,8 @@ class StewartGeometry:
             raise GeometryError("stroke must be shorter than twice the home leg length")
         if self.cylinder_com >= self.cylinder_length or self.rod_com >= self.rod_length:
             raise GeometryError("leg centres of mass must lie within their bodies")
+        if self.sensor_height <= self.plate_thickness:
+            raise GeometryError("sensor_height must exceed plate_thickness (sensor on the plate)")
 
     # -- joint positions -------------------------------------------------------------------
     @property
