@@ -1,0 +1,453 @@
+"""The runtime loop: one owner of the plant and every controller state, 5 ms ticks.
+
+Per tick (sim time exact: ``control_dt`` per tick, ``n_sub`` plant substeps of ``plant_dt``):
+
+1. apply the commands queued since the last tick (validated; a refused one changes nothing);
+2. sample the six-axis sensor (robot/sensor.py) and run the sensing pipeline (control/sensing):
+   tare, gravity compensation, Butterworth, wrench moved to the end face, world axes -> Q_i;
+3. FVDAC (control/admittance) turns Q_i into the compliant offset x_e (masked axes stiff);
+4. the planned face trajectory (+) x_e -> platform reference -> leg references (app/reference);
+   the reference pose is gated by the reachability check (robot/reachability);
+5. the nominal model (robot/nominal) gives the gravity load per leg and the leg-space inertia at
+   the reference pose, the same for both motion controllers;
+6. ``n_sub`` plant substeps: the motion controller (ARSMC or the inverse-dynamics baseline) runs
+   at the plant rate, as a servo drive's lower computer does, on the 5 ms leg reference
+   extrapolated to second order; contact (robot/contact) and the injected wrench act at the
+   end face; the docking phase (robot/docking_state) is updated.
+
+Faults never crash the loop: bad sensor data, an unreachable reference or a diverging plant
+latch a named fault and the robot holds its measured pose. Sensor data is never replaced by a
+zero wrench (that would read as "no contact").
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from dataclasses import dataclass, field, replace
+from typing import NamedTuple
+
+import numpy as np
+
+from app.injection import InjectionError, WrenchInjector
+from app.reference import LegReference, leg_reference
+from app.scenarios import Scenario, ScenarioError, make
+from app.world import DockingCell, Misalignment
+from control.admittance import AdmittanceController, AdmittanceParams
+from control.arsmc import ArsmcController, ArsmcParams
+from control.errors import ControlError, SensorDataError
+from control.inverse_dynamics import InverseDynamicsParams, inverse_dynamics_step
+from control.sensing import SensingParams, SensingPipeline
+from robot.contact import ContactModel
+from robot.docking_state import DockingParams, DockingPhase, next_phase
+from robot.errors import PlantDivergedError, RobotError
+from robot.geometry import StewartGeometry
+from robot.kinematics import matrix_to_pose
+from robot.nominal import NominalModel
+from robot.plant import StewartPlant
+from robot.plant_params import TruePlantParams
+from robot.reachability import check_pose
+from robot.sensor import SensorParams, SixAxisSensor
+
+MOTION_CONTROLLERS = ("arsmc", "inverse-dynamics")
+
+
+class LoopError(ValueError):
+    """A loop configuration is invalid."""
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Everything that decides a run. Times [s]; ``seed`` drives all randomness."""
+
+    scenario: str = "hold"
+    scenario_args: tuple[tuple[str, object], ...] = ()
+    order: str = "fractional"
+    damping: str = "variable"
+    motion: str = "arsmc"
+    compliance: bool = True
+    misalignment: Misalignment = field(default_factory=Misalignment)
+    seed: int = 0
+    sensor_noise: bool = True
+    control_dt: float = 0.005
+    plant_dt: float = 0.001
+    reference_margin: float = 0.02
+    collision_limit: float = 200.0
+
+    def __post_init__(self) -> None:
+        if self.motion not in MOTION_CONTROLLERS:
+            raise LoopError(f"motion must be one of {MOTION_CONTROLLERS}, got {self.motion!r}")
+        for name in ("control_dt", "plant_dt"):
+            value = getattr(self, name)
+            if not (isinstance(value, float | int) and math.isfinite(value) and value > 0):
+                raise LoopError(f"{name} must be a positive number, got {value!r}")
+        n = round(self.control_dt / self.plant_dt)
+        if n < 1 or abs(n * self.plant_dt - self.control_dt) > 1e-12:
+            raise LoopError(
+                f"plant_dt {self.plant_dt} must divide control_dt {self.control_dt} exactly"
+            )
+
+    @property
+    def n_sub(self) -> int:
+        return round(self.control_dt / self.plant_dt)
+
+
+class TickRecord(NamedTuple):
+    """What one tick did (world axes, SI), for experiments and the console."""
+
+    t: float
+    face_planned: np.ndarray
+    face_reference: np.ndarray
+    face_actual: np.ndarray
+    wrench_raw: np.ndarray
+    wrench_filtered: np.ndarray
+    wrench_face: np.ndarray
+    wrench_contact: np.ndarray
+    wrench_injected: np.ndarray
+    x_e: np.ndarray
+    alpha: np.ndarray
+    damping: np.ndarray
+    leg_lengths: np.ndarray
+    leg_reference: np.ndarray
+    leg_forces: np.ndarray
+    stroke_usage: np.ndarray
+    sliding: np.ndarray
+    inertia_estimate: np.ndarray
+    contact_force_max: float
+    pin_depths: np.ndarray
+    phase: str
+
+
+_ZERO6 = np.zeros(6)
+_ZERO6.setflags(write=False)
+
+
+class DockingLoop:
+    """The deterministic loop. ``tick()`` advances one control period when running."""
+
+    def __init__(
+        self,
+        config: LoopConfig | None = None,
+        geometry: StewartGeometry | None = None,
+        plant_params: TruePlantParams | None = None,
+        admittance: AdmittanceParams | None = None,
+        arsmc: ArsmcParams | None = None,
+        inverse_dynamics: InverseDynamicsParams | None = None,
+    ):
+        self.config = config or LoopConfig()
+        self.geometry = geometry or StewartGeometry()
+        self.cell = DockingCell(geometry=self.geometry, misalignment=self.config.misalignment)
+        self.plant = StewartPlant(self.geometry, plant_params)
+        self._base_admittance = admittance or AdmittanceParams.paper_defaults(
+            order=self.config.order, damping=self.config.damping
+        )
+        self.arsmc = ArsmcController(arsmc or ArsmcParams.paper_defaults())
+        self.inverse_dynamics = inverse_dynamics or InverseDynamicsParams.paper_defaults()
+        self.nominal = NominalModel(self.geometry, cache_tolerance=1e-5)
+        self.contact = ContactModel(self.cell.segments)
+        self.docking_params = DockingParams.for_geometry(
+            self.cell.segments, force_limit=self.config.collision_limit
+        )
+        self.fixed_face = self.cell.fixed_face()
+        self.injector = WrenchInjector()
+        self._commands: deque = deque()
+        self._lock = threading.Lock()
+        self.run_state = "paused"
+        self.faults: list[str] = []
+        self.last_refusal = ""
+        self.tick_count = 0
+        self._steps_pending = 0
+        self.load_scenario(self.config.scenario, dict(self.config.scenario_args))
+
+    # -- setup ---------------------------------------------------------------------------------
+    def _sensing_params(self) -> SensingParams:
+        g = self.geometry
+        return SensingParams(
+            load_mass=g.payload_mass,
+            load_com=g.payload_com_in_sensor,
+            r_sensor_to_face=g.face_in_sensor,
+            fs_hz=1.0 / self.config.control_dt,
+            frozen_ticks=5 if self.config.sensor_noise else 0,
+        )
+
+    def load_scenario(self, name: str, args: dict | None = None) -> None:
+        """Put the robot at rest at the scenario's start, every state fresh (tick 0)."""
+        scenario = make(name, self.cell, **(args or {}))
+        if name == "docking" and not self.config.compliance:
+            scenario = replace(scenario, mask=(False,) * 6)
+        self._start(scenario)
+
+    def _start(self, scenario: Scenario) -> None:
+        from robot.kinematics import pose_to_matrix
+
+        p_face, R = pose_to_matrix(scenario.start_face_pose)
+        p = p_face - R @ self.geometry.face_in_platform
+        self.plant.reset(p, R)  # raises UnreachablePoseError, nothing changed
+        self.scenario = scenario
+        self._t0 = 0.0
+        rng = np.random.default_rng(self.config.seed)
+        sensor_params = SensorParams() if self.config.sensor_noise else SensorParams.ideal()
+        self.sensor = SixAxisSensor(rng, sensor_params)
+        self.sensing = SensingPipeline(self._sensing_params())
+        self.sensing.tare()  # zero drift (and payload error) removed at rest, first 0.2 s
+        self.admittance = AdmittanceController(
+            replace(self._base_admittance, compliant=scenario.mask), h=self.config.control_dt
+        )
+        self.arsmc.reset()
+        self.injector.reset()
+        self._pending_injections = sorted(scenario.injections, key=lambda i: i.t)
+        self._pending_releases = sorted(scenario.release_at)
+        self.phase = DockingPhase.APPROACH
+        self.hold_pose: tuple[np.ndarray, np.ndarray] | None = None
+        self.tick_count = 0
+        self.faults = []
+        self.record: TickRecord | None = None
+        self._u = np.zeros(6)
+        self._sliding = np.zeros(6)
+
+    @property
+    def t(self) -> float:
+        """Sim time [s]: exact, ``tick_count * control_dt``."""
+        return self.tick_count * self.config.control_dt
+
+    # -- commands ------------------------------------------------------------------------------
+    def submit(self, command) -> None:
+        """Queue a command (thread-safe); it is validated and applied at the next tick."""
+        with self._lock:
+            self._commands.append(command)
+
+    def _drain(self) -> None:
+        with self._lock:
+            commands = list(self._commands)
+            self._commands.clear()
+        for command in commands:
+            try:
+                self.apply(command)
+            except (ValueError, TypeError) as exc:
+                self.last_refusal = f"{command.kind}: {exc}"
+
+    def apply(self, command) -> None:
+        """Apply one command now (between ticks). Raises ValueError on a refused one."""
+        kind = command.kind
+        if kind == "run":
+            if self.run_state in ("paused",):
+                self.run_state = "running"
+        elif kind == "pause":
+            if self.run_state == "running":
+                self.run_state = "paused"
+        elif kind == "step":
+            ticks = command.get("ticks", 1)
+            if not isinstance(ticks, int) or isinstance(ticks, bool) or not 1 <= ticks <= 10000:
+                raise ValueError(f"ticks must be an integer in [1, 10000], got {ticks!r}")
+            if self.run_state == "paused":
+                self._steps_pending += ticks
+        elif kind == "estop":
+            self.estop()
+        elif kind == "clear_estop":
+            self.clear_estop()
+        elif kind == "reset":
+            self.load_scenario(self.scenario.name)
+            self.run_state = "paused"
+        elif kind == "scenario":
+            name = command.get("name")
+            try:
+                self.load_scenario(name)
+            except ScenarioError as exc:
+                raise ValueError(str(exc)) from None
+            self.run_state = "paused"
+        elif kind == "inject":
+            self.injector.apply(
+                command.get("profile"),
+                command.get("wrench"),
+                self.t,
+                duration=command.get("duration", 0.0),
+            )
+        elif kind == "release":
+            self.injector.release(self.t)
+        elif kind == "drag":
+            if command.get("active", True):
+                self.injector.drag(command.get("wrench"), self.t, owner=command.client)
+            else:
+                self.injector.end_drag(self.t, owner=command.client)
+        elif kind == "tare":
+            self.sensing.tare()
+        else:
+            raise ValueError(f"unknown command {kind!r}")
+
+    def estop(self) -> None:
+        """Latch the E-stop: hold the measured pose until ``clear_estop``."""
+        if self.run_state != "estop":
+            self.hold_pose = self.plant.platform_pose()
+            self.run_state = "estop"
+            self._add_fault("estop")
+
+    def clear_estop(self) -> None:
+        """Leave the E-stop paused, resuming from the measured pose at rest."""
+        if self.run_state in ("estop", "fault"):
+            p, R = self.plant.platform_pose()
+            face = matrix_to_pose(p + R @ self.geometry.face_in_platform, R)
+            from app.scenarios import hold
+
+            scenario = replace(hold(self.cell, face), mask=self.scenario.mask)
+            tick = self.tick_count
+            self._start(scenario)
+            self.tick_count = tick
+            self._t0 = self.t
+            self.run_state = "paused"
+
+    def _add_fault(self, name: str) -> None:
+        if name not in self.faults:
+            self.faults.append(name)
+
+    def _fault(self, name: str) -> None:
+        """Latch ``name`` and hold the measured pose."""
+        self._add_fault(name)
+        if self.hold_pose is None:
+            self.hold_pose = self.plant.platform_pose()
+        if self.run_state == "running" or self._steps_pending:
+            self.run_state = "fault"
+            self._steps_pending = 0
+
+    # -- the tick ------------------------------------------------------------------------------
+    def tick(self) -> bool:
+        """Apply queued commands, then advance one control period if running or stepping.
+
+        Returns True when sim time advanced.
+        """
+        self._drain()
+        holding = self.run_state in ("estop", "fault")
+        if not (self.run_state == "running" or self._steps_pending or holding):
+            return False
+        if self._steps_pending:
+            self._steps_pending -= 1
+        self._control_period()
+        return True
+
+    def _scheduled(self, t: float) -> None:
+        while self._pending_injections and self._pending_injections[0].t <= t + 1e-12:
+            inj = self._pending_injections.pop(0)
+            try:
+                self.injector.apply(inj.profile, inj.wrench, t, duration=inj.duration)
+            except InjectionError as exc:
+                self.last_refusal = f"scenario injection: {exc}"
+        while self._pending_releases and self._pending_releases[0] <= t + 1e-12:
+            self._pending_releases.pop(0)
+            self.injector.release(t)
+
+    def _control_period(self) -> None:
+        g, plant = self.geometry, self.plant
+        t = self.t
+        self._scheduled(t)
+        sample = self.sensor.read(plant)
+        _, R_ws = plant.sensor_pose()
+        sensed = None
+        try:
+            sensed = self.sensing.step(sample.wrench_in_sensor, sample.seq, R_ws)
+        except SensorDataError as exc:
+            self._fault(f"sensor_{exc.reason}")
+        if sensed is not None and self.hold_pose is None and not self.sensing.taring:
+            adm = self.admittance.step(sensed.q_i)
+        else:
+            adm = None
+        plan = self.scenario.plan.sample(t - self._t0)
+        ref = self._reference(plan, adm)
+        dyn = self.nominal.leg_dynamics(ref.p, ref.R)
+        contact_wrench, contact = self._substeps(ref, dyn, t)
+        self.tick_count += 1
+        face_p, face_R = plant.face_pose()
+        check = check_pose(g, ref.p, ref.R)
+        self.record = TickRecord(
+            t=self.t,
+            face_planned=plan[0],
+            face_reference=ref.face,
+            face_actual=matrix_to_pose(face_p, face_R),
+            wrench_raw=sample.wrench_in_sensor,
+            wrench_filtered=sensed.filtered if sensed is not None else _ZERO6 * np.nan,
+            wrench_face=sensed.q_i if sensed is not None else _ZERO6 * np.nan,
+            wrench_contact=contact_wrench,
+            wrench_injected=self.injector.wrench(self.t),
+            x_e=adm.x_e if adm is not None else self._last_x_e(),
+            alpha=adm.alpha if adm is not None else _ZERO6,
+            damping=adm.K_D if adm is not None else _ZERO6,
+            leg_lengths=plant.leg_lengths,
+            leg_reference=ref.lengths,
+            leg_forces=self._u.copy(),
+            stroke_usage=check.stroke_usage,
+            sliding=self._sliding.copy(),
+            inertia_estimate=np.asarray(self.arsmc.state.m_hat).copy(),
+            contact_force_max=contact.max_contact_force if contact is not None else 0.0,
+            pin_depths=contact.insertion_depth if contact is not None else np.zeros(6),
+            phase=self.phase.value,
+        )
+
+    def _last_x_e(self) -> np.ndarray:
+        return self.record.x_e if self.record is not None else _ZERO6
+
+    def _reference(self, plan, adm) -> LegReference:
+        g = self.geometry
+        if self.hold_pose is not None:
+            p, R = self.hold_pose
+            face = matrix_to_pose(p + R @ g.face_in_platform, R)
+            return leg_reference(g, face, _ZERO6, _ZERO6, _ZERO6, _ZERO6, _ZERO6)
+        x_d, v_d, a_d = plan
+        if adm is None:
+            ref = leg_reference(g, x_d, v_d, a_d, self._last_x_e(), _ZERO6, _ZERO6)
+        else:
+            # x_e'' is not fed forward: see app/reference.py
+            ref = leg_reference(g, x_d, v_d, a_d, adm.x_e, adm.x_e_dot, _ZERO6)
+        check = check_pose(g, ref.p, ref.R, margin=self.config.reference_margin)
+        if not check.reachable:
+            self._fault("unreachable_reference")
+            p, R = self.hold_pose
+            face = matrix_to_pose(p + R @ g.face_in_platform, R)
+            return leg_reference(g, face, _ZERO6, _ZERO6, _ZERO6, _ZERO6, _ZERO6)
+        return ref
+
+    def _substeps(self, ref: LegReference, dyn, t0: float):
+        cfg, plant = self.config, self.plant
+        h = cfg.plant_dt
+        p_fix, R_fix = self.fixed_face
+        contact = None
+        wrench = np.zeros(6)
+        for k in range(cfg.n_sub):
+            tau = k * h
+            l_d = ref.lengths + ref.rates * tau + 0.5 * ref.accelerations * tau * tau
+            ld_dot = ref.rates + ref.accelerations * tau
+            x, x_dot = plant.leg_lengths, plant.leg_velocities
+            if cfg.motion == "arsmc":
+                u = self.arsmc.step(x, x_dot, l_d, ld_dot, ref.accelerations, dyn.gravity_forces, h)
+                self._sliding = self.arsmc.s
+            else:
+                u = inverse_dynamics_step(
+                    self.inverse_dynamics,
+                    x,
+                    x_dot,
+                    l_d,
+                    ld_dot,
+                    ref.accelerations,
+                    dyn.inertia,
+                    dyn.gravity_forces,
+                )
+            self._u = u
+            p_face, R_face = plant.face_pose()
+            v_face, w_face = plant.face_twist()
+            contact = self.contact.evaluate(p_face, R_face, v_face, w_face, p_fix, R_fix)
+            self.phase = next_phase(self.phase, contact, self.docking_params)
+            wrench = contact.wrench
+            try:
+                plant.step(u, wrench + self.injector.wrench(t0 + tau))
+            except PlantDivergedError:
+                self._fault("plant_diverged")
+                break
+            except RobotError:
+                self._fault("command_rejected")
+                break
+        return wrench, contact
+
+    # -- read-out ------------------------------------------------------------------------------
+    def telemetry(self) -> TickRecord | None:
+        return self.record
+
+
+__all__ = ["ControlError", "DockingLoop", "LoopConfig", "LoopError", "TickRecord"]
