@@ -15,3 +15,8 @@ class UnreachablePoseError(RobotError):
     def __init__(self, message: str, reasons: tuple[str, ...] = ()):
         super().__init__(message)
         self.reasons = reasons
+
+
+class PlantDivergedError(RobotError):
+    """The simulated plant went non-finite or broke its loop closure; it kept its last good
+    state (see robot/plant.py)."""

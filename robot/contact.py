@@ -1,0 +1,386 @@
+"""Penalty contact between the locating pins of the fixed segment and the movable segment.
+
+Model. Both bodies are rigid; interpenetration at a set of contact points is resisted by stiff
+linear springs with damping (explicit penalty, evaluated every 1 ms plant substep). Each pin and
+each hole is an axisymmetric solid whose meridian profile is convex (pin: tip flat, 30 deg cone,
+cylinder; movable body near a hole: face, 45 deg mouth chamfer, hole wall), so two convex
+profiles touch vertex-to-edge. Per pin i we test, in the movable face frame:
+
+- four pin vertices against the movable body: the tip edge's points farthest from and nearest
+  to the hole axis and its lowest point (toward the movable face, set by the relative tilt; the
+  tip centre when untilted), and the point of the chamfer-to-cylinder edge farthest from the
+  hole axis. A tip on the face outside the hole gets a pure axial push; a tip edge on the hole
+  chamfer slides on it; the chamfer-to-cylinder edge deep in the hole presses the hole wall;
+- the hole's mouth edge and the chamfer-bottom edge (each at its point nearest to the pin axis)
+  against the pin solid: the mouth edge slides on the pin's conical lead-in (force along the
+  cone normal, pushing the hole toward the pin axis and against insertion); the chamfer-bottom
+  edge presses the pin cylinder.
+
+Deep in the hole the two wall points (chamfer-bottom edge, pin chamfer edge) bracket the
+engaged length, so a tilted pin gets the classic two-point couple. The faces seat via
+``n_face_points`` points on the movable face's outer rim against the fixed face plane, so a tilted
+face gets a restoring moment. The penetration at each point is a min over half-planes (exact for
+the convex profiles, first-order in the small relative tilt); each pin interacts with its own
+hole only (valid while misalignment stays below half the pin spacing, ~70 mm), the fixed face is
+an unbounded plane and hole bottoms are not modelled (hole_depth > pin_protrusion). Contact
+stiffness adds up over active points: an untilted tip flat on the face rests on three points
+(3 k_pin), a pin pressed on a hole wall on two (2 k_pin).
+
+Cost: while every pin is still in front of the movable face (approach) only the rim is tested
+(~20 us); otherwise ~50 vectorised numpy operations over 6 x 6 + 12 points (~60-100 us on the
+2-core box, see benchmarks/contact.py).
+
+Force at a point with penetration pen > 0 and penetration rate pen' (movable-body velocity):
+fn = max(0, k pen + c pen') -- unilateral, damping never pulls -- along the contact normal,
+plus regularised Coulomb friction ft = -mu fn v_t / sqrt(|v_t|^2 + v_slip^2).
+
+Output: the wrench the fixed segment exerts ON the movable segment, reduced at the movable face
+centre, world axes (the interaction wrench Q_i of the conventions), plus diagnostics.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from robot.errors import RobotError
+from robot.segments import SegmentGeometry, hole_centres, pin_base_centres
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    """Penalty-contact parameters. SI units.
+
+    Attributes:
+        pin_stiffness: stiffness of each pin/hole contact point [N/m]. 5e4 N/m gives 50 N per mm
+            of interference, the paper's force range (peaks 48 N and 97 N, Fig. 11); with the
+            plant's ~60 kg effective mass omega = 29 rad/s, omega * dt = 0.03 at 1 ms (explicit
+            limit 2); even with all 12 wall points pressing (6e5 N/m) omega * dt = 0.11, and
+            against the admittance (M_D = 5000 kg, K_P = 8000 N/m) the 5 ms loop sees
+            sqrt((K_P + 6e5) / M_D) * 5 ms = 0.055.
+        face_stiffness: total stiffness of the seated faces along the axis [N/m], shared by
+            the rim points; 2e5 N/m: 20 N of push seats with 0.1 mm of penetration,
+            omega * dt = 0.063 at 1 ms for 50 kg.
+        damping_ratio: damping ratio of each contact with ``effective_mass`` [-]. Pin points
+            get c = 2 zeta sqrt(k_pin m), the face c = 2 zeta sqrt(k_face m) shared by the rim
+            points. 0.7: near-critical; c dt / m = 0.53 with 12 pin points active (limit 2).
+        effective_mass: mass the damping is tuned for [kg] (platform + 52.68 kg segment).
+        friction: Coulomb coefficient [-]; 0.15, lubricated steel pin in a steel bushing.
+        slip_velocity: friction regularisation speed [m/s]; below it friction acts as a
+            viscous damper c_f = mu fn / v_slip; 1e-3 m/s gives c_f dt / m = 0.6 at fn = 200 N
+            (the collision limit) and 50 kg (explicit limit 2).
+        n_face_points: number of seating points on the movable face's outer rim.
+        seat_tolerance: faces count as seated when the largest gap on the rim is below it [m].
+    """
+
+    pin_stiffness: float = 5.0e4
+    face_stiffness: float = 2.0e5
+    damping_ratio: float = 0.7
+    effective_mass: float = 50.0
+    friction: float = 0.15
+    slip_velocity: float = 1.0e-3
+    n_face_points: int = 12
+    seat_tolerance: float = 1.0e-4
+
+    def __post_init__(self) -> None:
+        for name in ("pin_stiffness", "face_stiffness", "effective_mass", "slip_velocity"):
+            _check(name, getattr(self, name), positive=True)
+        for name in ("damping_ratio", "friction", "seat_tolerance"):
+            _check(name, getattr(self, name), positive=False)
+        if isinstance(self.n_face_points, bool) or not isinstance(self.n_face_points, int):
+            raise RobotError("n_face_points must be an int")
+        if self.n_face_points < 3:
+            raise RobotError("n_face_points must be >= 3 (a plane needs three supports)")
+
+    @property
+    def pin_damping(self) -> float:
+        """Damping of each pin contact point [N*s/m]."""
+        return 2.0 * self.damping_ratio * math.sqrt(self.pin_stiffness * self.effective_mass)
+
+    @property
+    def face_damping(self) -> float:
+        """Total axial damping of the seated faces [N*s/m]."""
+        return 2.0 * self.damping_ratio * math.sqrt(self.face_stiffness * self.effective_mass)
+
+
+def _check(name: str, value, positive: bool) -> None:
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or value < 0.0 or (positive and value == 0.0):
+        raise RobotError(f"{name} must be a finite number {'>' if positive else '>='} 0")
+
+
+class ContactResult(NamedTuple):
+    """Contact wrench ON the movable segment and diagnostics. World axes unless noted.
+
+    force, torque: resultant [N], and moment about the movable face centre [N*m], (3,) each.
+    insertion_depth: depth of each pin tip centre below the movable face plane, 0 if not past
+        it [m], (n,).
+    engaged: pin tip past the face plane and within the hole mouth radius, (n,) bool.
+    pin_forces: force each pin/hole pair exerts on the movable segment [N], (n, 3).
+    pin_lateral_force: magnitude of that force across the hole axis [N], (n,).
+    face_force: seating force on the movable segment [N], (3,).
+    max_contact_force: largest resultant over the contacts (each pin/hole pair, the face) [N],
+        the "rigid collision" metric; per contact, not per sample point, so it does not depend
+        on how finely a contact is sampled.
+    face_gap: largest gap between the faces over the rim points [m] (< 0: pressed everywhere).
+    faces_seated: face_gap <= seat_tolerance.
+    in_contact: any contact point active.
+    elastic_energy: sum of k pen^2 / 2 over the contact points [J].
+    """
+
+    force: np.ndarray
+    torque: np.ndarray
+    insertion_depth: np.ndarray
+    engaged: np.ndarray
+    pin_forces: np.ndarray
+    pin_lateral_force: np.ndarray
+    face_force: np.ndarray
+    max_contact_force: float
+    face_gap: float
+    faces_seated: bool
+    in_contact: bool
+    elastic_energy: float
+
+    @property
+    def wrench(self) -> np.ndarray:
+        """[FX, FY, FZ, TX, TY, TZ] ON the movable segment at its face centre, world [N, N*m]."""
+        return np.concatenate([self.force, self.torque])
+
+
+_N_VERTEX_KINDS = 4  # pin vertices: tip far, tip near, chamfer-end far, tip lowest
+_N_PIN_POINTS = _N_VERTEX_KINDS + 2  # + hole edges: mouth, chamfer bottom
+_Y = np.array([0.0, 1.0, 0.0])
+_EYE2 = np.concatenate((np.eye(3), np.eye(3)))
+_EPS_I, _EPS_J = np.array([1, 2, 0]), np.array([2, 0, 1])  # torque_i = M_jk - M_kj
+# _SKEW_T @ w = [w]x transposed, so that r @ (_SKEW_T @ w) = w x r for row vectors r
+_SKEW_T = np.zeros((3, 3, 3))
+_SKEW_T[0, 1, 2], _SKEW_T[0, 2, 1] = 1.0, -1.0
+_SKEW_T[1, 0, 2], _SKEW_T[1, 2, 0] = -1.0, 1.0
+_SKEW_T[2, 0, 1], _SKEW_T[2, 1, 0] = 1.0, -1.0
+
+
+@dataclass(frozen=True)
+class ContactModel:
+    """Segment geometry + contact parameters, with the constant arrays precomputed.
+
+    Pin-side contact points are stored kind-major: rows [k * n + i] for kind k (tip far, tip
+    near, chamfer-end far, tip lowest: pin vertices tested against the movable body; mouth
+    edge, chamfer-bottom edge: hole edges tested against the pin) and pin i, then the rim.
+    """
+
+    geometry: SegmentGeometry = field(default_factory=SegmentGeometry)
+    params: ContactParams = field(default_factory=ContactParams)
+
+    def __post_init__(self) -> None:
+        g, p = self.geometry, self.params
+        if not isinstance(g, SegmentGeometry) or not isinstance(p, ContactParams):
+            raise RobotError("ContactModel needs a SegmentGeometry and ContactParams")
+        n, nf = g.n_pins, p.n_face_points
+        nv, ne = _N_VERTEX_KINDS * n, 2 * n
+        rp, rt, lc = g.pin_radius, g.pin_tip_radius, g.pin_chamfer_length
+        rh, rm, ch = g.hole_radius, g.hole_mouth_radius, g.hole_chamfer_depth
+        holes = hole_centres(g)
+        phi = 2.0 * math.pi * np.arange(nf) / nf
+        rim = g.outer_radius * np.stack([np.cos(phi), np.zeros(nf), np.sin(phi)], axis=1)
+        # Convex meridian profiles as half-planes g = off - (r * nr + t * nt) > 0 inside, with
+        # (nr, nt) the outward unit normal in (radial, axial) coordinates.
+        # Movable body near a hole, origin at the hole centre, axial t = depth d (along -Y):
+        hl = math.hypot(ch, rm - rh)
+        cr, cd = -ch / hl, -(rm - rh) / hl  # chamfer normal: toward the axis and the mouth
+        body = np.array([[0.0, 0.0, -1.0], [-rh, -1.0, 0.0], [rm * cr, cr, cd]])  # face,wall,cham
+        # Pin, origin at the tip centre, axial s along a (tip -> base):
+        pl = math.hypot(lc, rp - rt)
+        mq, ms = lc / pl, -(rp - rt) / pl  # cone normal: away from the axis and toward the tip
+        pin = np.array([[0.0, 0.0, -1.0], [rp, 1.0, 0.0], [rt * mq, mq, ms]])  # nose, cyl, cone
+        planes = np.concatenate([np.repeat(body[None], nv, 0), np.repeat(pin[None], ne, 0)])
+        sign = np.concatenate([-np.ones(nv), np.ones(ne)])
+        k = np.concatenate([np.full(nv + ne, p.pin_stiffness), np.full(nf, p.face_stiffness / nf)])
+        c = np.concatenate([np.full(nv + ne, p.pin_damping), np.full(nf, p.face_damping / nf)])
+        consts = {
+            "n": n,
+            "pin_bases": pin_base_centres(g),
+            "pin_idx": np.tile(np.arange(n), _N_PIN_POINTS),
+            "hole_rows": np.tile(holes, (_N_PIN_POINTS, 1)),
+            "axis_template": np.tile(-_Y, (nv + ne, 1)),
+            "holes": holes,
+            # hole-edge points: at the hole centre, moved to their depth
+            "edge_base": np.tile(holes, (2, 1)) - np.repeat([0.0, ch], n)[:, None] * _Y,
+            "edge_depth": np.repeat([0.0, ch], n),
+            "vertex_level": np.concatenate([np.repeat([0.0, 0.0, lc, 0.0], n), np.zeros(ne)]),
+            "radius": np.repeat([rt, -rt, rp, rt, rm, rh], n),
+            "off": planes[:, :, 0].copy(),
+            "nr": planes[:, :, 1].copy(),
+            "nt": planes[:, :, 2].copy(),
+            "row3": 3 * np.arange(nv + ne),
+            # force on the movable = -outward normal of the body (pin vertices), +outward
+            # normal of the pin (hole edges): signed normals, flattened for take()
+            "snr_flat": (planes[:, :, 1] * sign[:, None]).ravel(),
+            "snt_flat": (planes[:, :, 2] * sign[:, None]).ravel(),
+            "axial_max": np.concatenate([np.full(nv, np.inf), np.full(ne, g.pin_protrusion)]),
+            "rim": rim,
+            # rows: pin i (its six points), face (rim points), total
+            "sum_rows": np.vstack(
+                [
+                    np.concatenate([np.tile(np.eye(n), _N_PIN_POINTS), np.zeros((n, nf))], 1),
+                    np.concatenate([np.zeros(nv + ne), np.ones(nf)]),
+                    np.ones(nv + ne + nf),
+                ]
+            ),
+            "k": k,
+            "c": c,
+            "protrusion": g.pin_protrusion,
+            "tip_radius": rt,
+            "mouth_radius": rm,
+        }
+        object.__setattr__(self, "_c", consts)
+
+    def evaluate(self, p, R, v, w, p_fixed, R_fixed) -> ContactResult:
+        """Contact wrench and diagnostics; see ``evaluate_contact``."""
+        return evaluate_contact(self, p, R, v, w, p_fixed, R_fixed)
+
+
+def _arr(x, shape, name) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    if a.shape != shape:
+        raise RobotError(f"{name} must have shape {shape}, got {a.shape}")
+    return a
+
+
+def _free(n, depth, engaged, gap, params) -> ContactResult:
+    """Result with no active contact point."""
+    zero = np.zeros(3)
+    return ContactResult(
+        force=zero,
+        torque=zero.copy(),
+        insertion_depth=depth,
+        engaged=engaged,
+        pin_forces=np.zeros((n, 3)),
+        pin_lateral_force=np.zeros(n),
+        face_force=zero.copy(),
+        max_contact_force=0.0,
+        face_gap=gap,
+        faces_seated=gap <= params.seat_tolerance,
+        in_contact=False,
+        elastic_energy=0.0,
+    )
+
+
+def evaluate_contact(model: ContactModel, p, R, v, w, p_fixed, R_fixed) -> ContactResult:
+    """Wrench the fixed segment (pins + face) exerts ON the movable segment.
+
+    Args:
+        model: geometry, parameters and precomputed constants.
+        p, R: movable face frame in world: origin [m] (3,), rotation (3, 3).
+        v, w: velocity of the movable face origin [m/s] and angular velocity [rad/s], world.
+        p_fixed, R_fixed: fixed face frame in world (static: the fixed body does not move).
+
+    Returns:
+        ContactResult; force [N] and torque [N*m] about the movable face centre, world axes.
+
+    Raises:
+        RobotError: wrong shapes, non-finite values, or R / R_fixed not orthonormal to 1e-6.
+    """
+    p, v, w, pf = (_arr(x, (3,), n) for x, n in ((p, "p"), (v, "v"), (w, "w"), (p_fixed, "pf")))
+    R, Rf = _arr(R, (3, 3), "R"), _arr(R_fixed, (3, 3), "R_fixed")
+    if not math.isfinite(float(np.concatenate((p, v, w, pf, R.ravel(), Rf.ravel())).sum())):
+        raise RobotError("contact inputs must be finite")
+    Rr = R.T @ Rf  # fixed axes in movable coordinates
+    err = np.abs(np.concatenate((R.T @ R, Rr.T @ Rr)) - _EYE2).max()
+    if err > 1e-6:
+        raise RobotError("R and R_fixed must be rotation matrices (orthonormal to 1e-6)")
+    C, cp = model._c, model.params
+    n = C["n"]
+    nv, npp = _N_VERTEX_KINDS * n, _N_PIN_POINTS * n
+    a = Rr[:, 1]  # pin axis, tip -> base, in movable coordinates
+    tr = R.T @ (pf - p)  # fixed face origin in movable coordinates
+    tips = C["pin_bases"] @ Rr.T + (tr - C["protrusion"] * a)
+
+    # face seating: movable rim points against the fixed face plane (fixed body at y_f > 0)
+    y_f = (C["rim"] - tr) @ a
+    lowest = tips[:, 1] - C["tip_radius"] * math.hypot(a[0], a[2])  # lowest point, each pin
+    if lowest.min() > 0.0 and y_f.max() <= 0.0:  # approach: every pin in front of the face
+        return _free(n, np.zeros(n), np.zeros(n, bool), float(-y_f.min()), cp)
+
+    # centres on each pin axis: fixed levels for pin vertices, the edge's depth for hole edges
+    tips_rows = tips[C["pin_idx"]]
+    lvl = C["vertex_level"].copy()
+    lvl[nv:] = (-C["edge_depth"] - tips_rows[nv:, 1]) / a[1]
+    cen = tips_rows + lvl[:, None] * a
+    off = cen - C["hole_rows"]
+    off[:, 1] = 0.0
+    off[:, 0] += 1e-150  # gives a centred pin the direction +X, changes nothing else
+    rho = np.sqrt(np.einsum("ij,ij->i", off, off))
+    u = off / rho[:, None]
+    # contact points: pin vertices c + r e (e = u made normal to the pin axis), hole edges
+    ua = u @ a
+    ua[nv:] = 0.0  # hole edges stay in the hole's cross-section plane: e = u
+    e = (u - ua[:, None] * a) / np.sqrt(1.0 - ua * ua)[:, None]  # |u - (u.a) a|^2 = 1 - ua^2
+    # the tip edge's lowest point (toward the movable face) lies along -(Y normal to a)
+    down = a[1] * a - _Y
+    sin_tilt = math.sqrt(float(down @ down))
+    e[3 * n : nv] = down / sin_tilt if sin_tilt > 1e-12 else 0.0
+    base = cen
+    base[nv:] = C["edge_base"]
+    pts = base + C["radius"][:, None] * e
+    # profile coordinates: vertices in the hole's (radial, depth), edges in the pin's (q, s)
+    axis = C["axis_template"].copy()
+    axis[nv:] = a
+    origin = C["hole_rows"].copy()
+    origin[nv:] = tips_rows[nv:]
+    rel = pts - origin
+    t = np.einsum("ij,ij->i", rel, axis)
+    radial = rel - t[:, None] * axis
+    r = np.sqrt(np.einsum("ij,ij->i", radial, radial))
+    rhat = radial / np.maximum(r, 1e-12)[:, None]
+    gk = C["off"] - r[:, None] * C["nr"] - t[:, None] * C["nt"]
+    flat = C["row3"] + gk.argmin(axis=1)
+    pen_pin = gk.ravel().take(flat) * (t < C["axial_max"])  # edge past the pin base: no pin
+    nd_pin = C["snr_flat"].take(flat)[:, None] * rhat + C["snt_flat"].take(flat)[:, None] * axis
+
+    # diagnostics that need no forces
+    depth = np.maximum(-tips[:, 1], 0.0)
+    engaged = (depth > 0.0) & (rho[:n] < C["mouth_radius"])
+    gap = float(-y_f.min())
+    seated = gap <= cp.seat_tolerance
+    pen = np.concatenate((pen_pin, y_f))
+    touching = pen > 0.0
+    if not touching.any():
+        return _free(n, depth, engaged, gap, cp)
+
+    # common force law
+    pts = np.concatenate((pts, C["rim"]))
+    nd = np.empty_like(pts)
+    nd[:npp] = nd_pin
+    nd[npp:] = -a
+    pen = np.maximum(pen, 0.0)
+    vel = R.T @ v + pts @ (_SKEW_T @ (R.T @ w))  # v + w x r, movable coordinates
+    vn = np.einsum("ij,ij->i", vel, nd)
+    kp = C["k"] * pen
+    fn = np.maximum(kp - C["c"] * vn, 0.0) * touching  # unilateral: damping never pulls
+    vt = vel - vn[:, None] * nd
+    mu_over_slip = cp.friction / np.sqrt(np.einsum("ij,ij->i", vt, vt) + cp.slip_velocity**2)
+    f = fn[:, None] * nd - (mu_over_slip * fn)[:, None] * vt
+
+    # resultants: rows [pin 0..n-1, face, total] by one summation matrix, then the torque
+    M = pts.T @ f  # M_jk = sum r_j f_k; torque_i = eps_ijk M_jk
+    A = M - M.T
+    out = np.concatenate((C["sum_rows"] @ f, A[_EPS_I, _EPS_J][None, :]))
+    mag2 = np.einsum("ij,ij->i", out[: n + 1], out[: n + 1])
+    world = out @ R.T
+    return ContactResult(
+        force=world[n + 1],
+        torque=world[n + 2],
+        insertion_depth=depth,
+        engaged=engaged,
+        pin_forces=world[:n],
+        pin_lateral_force=np.hypot(out[:n, 0], out[:n, 2]),  # across the hole axis (movable Y)
+        face_force=world[n],
+        max_contact_force=math.sqrt(float(mag2.max())),
+        face_gap=gap,
+        faces_seated=seated,
+        in_contact=True,
+        elastic_energy=0.5 * float(kp @ pen),
+    )

@@ -1,0 +1,434 @@
+"""The simulated Stewart platform: Pinocchio closed chain, friction, end-stops, 1 ms steps.
+
+The tree of robot/urdf.py (legs of universal + prismatic joints, free-flying platform) is closed
+by six ``CONTACT_3D`` constraints (robot/pin_model.py) and integrated with
+``pin.constraintDynamics`` (exact KKT solve, ``ProximalSettings(1e-12, 0, 1)``, Baumgarte
+stabilisation) and semi-implicit Euler: ``v += a dt; q = integrate(q, v dt)``.
+
+Per step the generalised force on each prismatic joint is the actuator force (saturated at the
+force limit) + leg friction + end-stop force; the external wrench (what the environment exerts
+on the movable segment, at the end-face centre, world axes) is applied to the platform body.
+The plant uses :class:`robot.plant_params.TruePlantParams` (true payload, friction), which the
+controllers do not know (they get robot/nominal.py).
+
+Stroke limits are not enforced by the constraint solver: they are stiff unilateral
+spring-dampers, so a leg driven past its end penetrates by (force / stiffness) and the contact is
+reported per leg (:attr:`StewartPlant.end_stop_contact`, :attr:`StewartPlant.end_stop_forces`).
+
+Every state is an immutable :class:`PlantSnapshot`; ``snapshot()``/``restore()`` swap them.
+A step whose result is non-finite raises :class:`PlantDivergedError` and keeps the state.
+
+Loop closure: Baumgarte alone leaves a drift of order ``gamma / (2 Kp)`` (gamma: the loops'
+centripetal acceleration terms), ~1e-7 m in smooth motion but ~1e-5 m under violent, saturated
+leg forces. Every ``check_every`` steps (default 10) the residual is measured and, above
+``projection_tolerance`` (1e-7 m), removed by re-solving the legs' passive joints from the
+platform pose (:meth:`robot.pin_model.ChainModel.close_loops`, ~25 us, i.e. ~2.5 us per step).
+Above ``max_constraint_residual`` the plant returns to the last state that passed the check
+(at most ``check_every`` steps old) and raises :class:`PlantDivergedError`.
+
+Measured (benchmarks/plant.py): ~30 us per step; 60 s of leg-PD motion at ~27 simulated s per
+wall s with a loop residual ~6e-8 m.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from robot.errors import PlantDivergedError, RobotError
+from robot.geometry import StewartGeometry
+from robot.kinematics import jacobian
+from robot.pin_model import N_LEGS, ChainModel
+from robot.plant_params import PayloadSpec, SimulationParams, TruePlantParams
+from robot.reachability import require_reachable
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=a.dtype if isinstance(a, np.ndarray) else float)
+    a.flags.writeable = False
+    return a
+
+
+def _as_slice(idx: np.ndarray):
+    """A basic slice for an arithmetic index array (views instead of fancy-index copies)."""
+    step = int(idx[1] - idx[0])
+    if step > 0 and np.array_equal(idx, np.arange(idx[0], idx[-1] + 1, step)):
+        return slice(int(idx[0]), int(idx[-1]) + 1, step)
+    return idx
+
+
+def _cross(a, b) -> np.ndarray:
+    """a x b of two 3-vectors (np.cross costs ~40 us per call here)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def _input(x, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(x, dtype=float)
+    if arr.shape != (n,):
+        raise RobotError(f"{name} must have shape ({n},), got {arr.shape}")
+    if not math.isfinite(float(arr.sum())):  # any NaN/inf makes the sum non-finite
+        raise RobotError(f"{name} must be finite, got {arr}")
+    return arr
+
+
+_ZERO6 = _frozen(np.zeros(6))
+_NO_CONTACT = _frozen(np.zeros(6, dtype=bool))
+
+
+@dataclass(frozen=True)
+class PlantSnapshot:
+    """The full plant state (arrays read-only).
+
+    Attributes:
+        step_count: steps since the last reset; time = step_count * dt.
+        q, v: Pinocchio configuration (25,) and velocity (24,).
+        prev_q, prev_v, ddq: state the last step started from and its acceleration (24,).
+        leg_forces_applied: actuator forces of the last step after saturation [N].
+        friction_forces, end_stop_forces: [N], (6,) each, positive extends.
+        end_stop_contact: legs past a stroke end in the last step, (6,) bool.
+        face_wrench_world: external wrench of the last step at the end face, world [N, N*m].
+        constraint_forces: ``data.lambda_c`` of the last step (18,).
+    """
+
+    step_count: int
+    q: np.ndarray
+    v: np.ndarray
+    prev_q: np.ndarray
+    prev_v: np.ndarray
+    ddq: np.ndarray
+    leg_forces_applied: np.ndarray = field(default_factory=lambda: _ZERO6)
+    friction_forces: np.ndarray = field(default_factory=lambda: _ZERO6)
+    end_stop_forces: np.ndarray = field(default_factory=lambda: _ZERO6)
+    end_stop_contact: np.ndarray = field(default_factory=lambda: _NO_CONTACT)
+    face_wrench_world: np.ndarray = field(default_factory=lambda: _ZERO6)
+    constraint_forces: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(18)))
+
+
+@dataclass(frozen=True)
+class LoadMotion:
+    """Motion of the load beyond the sensor flange over the last step (world axes).
+
+    Evaluated at the state the last step started from (one physics step, 1 ms, before
+    :attr:`StewartPlant.time`), consistently: pose, rates and accelerations of the same instant.
+
+    Attributes:
+        R_world_sensor: sensor axes in the world (3, 3).
+        sensor_position, face_position, com_position: [m] (3,) each.
+        com_acceleration: classical acceleration of the load's centre of mass [m/s^2].
+        angular_velocity [rad/s], angular_acceleration [rad/s^2]: of the platform body.
+        gravity: [m/s^2]. face_wrench_world: contact wrench at the end face [N, N*m].
+        payload: the true load.
+    """
+
+    R_world_sensor: np.ndarray
+    sensor_position: np.ndarray
+    face_position: np.ndarray
+    com_position: np.ndarray
+    com_acceleration: np.ndarray
+    angular_velocity: np.ndarray
+    angular_acceleration: np.ndarray
+    gravity: np.ndarray
+    face_wrench_world: np.ndarray
+    payload: PayloadSpec
+
+
+class StewartPlant:
+    """The closed-chain Stewart platform simulator, at rest at ``pose`` (default home).
+
+    Args:
+        geometry: the platform (default :class:`StewartGeometry`).
+        params: the true plant (default :class:`TruePlantParams`: +4 % payload, friction).
+        sim: integrator settings (default :class:`SimulationParams`: 1 ms steps).
+        pose: initial (p [m], R); default home.
+    """
+
+    def __init__(
+        self,
+        geometry: StewartGeometry | None = None,
+        params: TruePlantParams | None = None,
+        sim: SimulationParams | None = None,
+        pose: tuple | None = None,
+    ):
+        self.geometry = geometry or StewartGeometry()
+        self.params = params or TruePlantParams()
+        self.sim = sim or SimulationParams()
+        for value, kind in (
+            (self.geometry, StewartGeometry),
+            (self.params, TruePlantParams),
+            (self.sim, SimulationParams),
+        ):
+            if not isinstance(value, kind):
+                raise RobotError(f"expected a {kind.__name__}, got {type(value).__name__}")
+        self.payload = self.params.payload(self.geometry)
+        self._chain = ChainModel(
+            self.geometry,
+            payload=self.payload,
+            gravity=self.params.gravity,
+            baumgarte=(self.sim.baumgarte_kp, self.sim.baumgarte_kd),
+        )
+        c = self._chain
+        self._iq, self._iv = _as_slice(c.idx.prismatic_q), _as_slice(c.idx.prismatic_v)
+        self._ff_v = c.idx.ff_v
+        self._half_stroke = 0.5 * self.geometry.stroke
+        self._force_limit = self.params.force_limit(self.geometry)
+        friction = self.params.friction
+        self._friction = friction.forces if friction.viscous > 0 or friction.coulomb > 0 else None
+        self._dt = self.sim.dt
+        self._prox = pin.ProximalSettings(1e-12, 0.0, 1)
+        self._gravity = _frozen(self.params.gravity)
+        self._face_in_platform = self.geometry.face_in_platform
+        self._sensor_in_platform = self.geometry.sensor_in_platform
+        self._com_in_platform = self._sensor_in_platform + np.asarray(self.payload.com_in_sensor)
+        self._state: PlantSnapshot
+        self._checkpoint: PlantSnapshot
+        p, R = pose if pose is not None else (self.geometry.home_position, np.eye(3))
+        self.reset(p, R)
+
+    # -- state ---------------------------------------------------------------------------------
+    def reset(self, p, R, v_origin=None, w=None) -> None:
+        """Put the platform at the pose (p [m], R) with twist (v_origin [m/s], w [rad/s],
+        world axes; default at rest), time 0. Raises UnreachablePoseError (state unchanged)
+        for a pose outside the workspace (stroke, joint angles, conditioning)."""
+        require_reachable(self.geometry, p, R)  # also refuses non-finite or non-rotation R
+        p, R = np.asarray(p, dtype=float), np.asarray(R, dtype=float)
+        u, _, vt = np.linalg.svd(R)
+        R = u @ vt  # nearest rotation: the quaternion and the legs then agree exactly
+        v_origin = np.zeros(3) if v_origin is None else _input(v_origin, 3, "v_origin")
+        w = np.zeros(3) if w is None else _input(w, 3, "w")
+        c = self._chain
+        q = c.configuration(p, R)
+        v = c.twist_to_velocity(q, v_origin, w) if np.any(v_origin) or np.any(w) else np.zeros(24)
+        q, v = _frozen(q), _frozen(v)
+        state = PlantSnapshot(0, q, v, q, v, _frozen(np.zeros(c.model.nv)))
+        self._state = self._checkpoint = state
+
+    def snapshot(self) -> PlantSnapshot:
+        """The full current state (immutable)."""
+        return self._state
+
+    def restore(self, snapshot: PlantSnapshot) -> None:
+        """Return to a state from :meth:`snapshot` of a plant with the same model."""
+        if not isinstance(snapshot, PlantSnapshot):
+            raise RobotError(f"expected a PlantSnapshot, got {type(snapshot).__name__}")
+        nq, nv = self._chain.model.nq, self._chain.model.nv
+        if snapshot.q.shape != (nq,) or snapshot.v.shape != (nv,):
+            raise RobotError("snapshot does not match this plant's model")
+        self._state = self._checkpoint = snapshot
+
+    # -- stepping ------------------------------------------------------------------------------
+    def step(self, leg_forces, face_wrench_world=None) -> None:
+        """Advance one step ``dt`` with actuator forces ``leg_forces`` (6,) [N] (positive
+        extends; saturated at the force limit) and the external wrench ``face_wrench_world``
+        (6,) [N, N*m] the environment exerts on the movable segment at the end-face centre,
+        world axes (default none). Non-finite input raises RobotError, state unchanged."""
+        f_cmd = _input(leg_forces, N_LEGS, "leg_forces")
+        wrench = _ZERO6 if face_wrench_world is None else _input(face_wrench_world, 6, "wrench")
+        st = self._state
+        c = self._chain
+        q, v = st.q, st.v
+        rates, stroke = v[self._iv], q[self._iq]
+        f_act = np.minimum(np.maximum(f_cmd, -self._force_limit), self._force_limit)
+        f_fric = self._friction(rates) if self._friction is not None else _ZERO6
+        h = self._half_stroke
+        if np.abs(stroke).max() > h:
+            f_stop, contact = self.params.end_stop.forces(stroke, rates, -h, h)
+        else:
+            f_stop, contact = _ZERO6, _NO_CONTACT
+        tau = np.zeros(c.model.nv)
+        tau[self._iv] = f_act + f_fric + f_stop
+        if wrench is not _ZERO6 and wrench.any():
+            tau[self._ff_v : self._ff_v + 6] = self._platform_local_wrench(q, wrench)
+        ddq = pin.constraintDynamics(c.model, c.data, q, v, tau, c.cms, c.cds, self._prox)
+        dt = self._dt
+        v_new = v + ddq * dt
+        q_new = pin.integrate(c.model, q, v_new * dt)
+        if not math.isfinite(float(q_new.sum() + v_new.sum())):
+            raise PlantDivergedError(f"plant state went non-finite at t = {self.time:.4f} s")
+        for a in (q_new, v_new, ddq, f_act, f_fric, f_stop, contact):
+            a.flags.writeable = False
+        new = PlantSnapshot(
+            st.step_count + 1,
+            q_new,
+            v_new,
+            q,
+            v,
+            ddq,
+            f_act,
+            f_fric,
+            f_stop,
+            contact,
+            wrench if wrench is _ZERO6 else _frozen(wrench),
+            _frozen(c.data.lambda_c),
+        )
+        if new.step_count % self.sim.check_every == 0:
+            new = self._check_closure(new)
+        self._state = new
+
+    def _check_closure(self, new: PlantSnapshot) -> PlantSnapshot:
+        """Loop-closure check of ``new``: project it back onto the loops above the projection
+        tolerance; above the divergence bound, return to the last checked state and raise."""
+        q_closed, residual = self._chain.close_loops(new.q)
+        if not residual <= self.sim.max_constraint_residual:
+            self._state = self._checkpoint
+            raise PlantDivergedError(
+                f"loop-closure residual {residual:.3g} m above "
+                f"{self.sim.max_constraint_residual:.3g} m at t = {new.step_count * self.dt:.4f} s;"
+                " returned to the last checked state"
+            )
+        if residual > self.sim.projection_tolerance:
+            q_closed.flags.writeable = False
+            new = dataclasses.replace(new, q=q_closed)
+        self._checkpoint = new
+        return new
+
+    def _platform_local_wrench(self, q: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+        """World wrench at the end face -> [F; T] in the platform joint frame at its origin."""
+        _, R = self._chain.platform_pose(q)
+        f_local = R.T @ wrench[:3]
+        # T_o = T_face + (p_face - p_o) x F, then rotated into platform axes
+        t_local = R.T @ wrench[3:] + _cross(self._face_in_platform, f_local)
+        return np.concatenate([f_local, t_local])
+
+    # -- accessors (world axes) ----------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Simulated time since the last reset [s]."""
+        return self._state.step_count * self.sim.dt
+
+    @property
+    def dt(self) -> float:
+        """Physics step [s]."""
+        return self.sim.dt
+
+    @property
+    def q(self) -> np.ndarray:
+        """Pinocchio configuration (25,) of the tree (read-only), for visualisation."""
+        return self._state.q
+
+    @property
+    def chain(self) -> ChainModel:
+        """The plant's own Pinocchio chain (do not modify)."""
+        return self._chain
+
+    @property
+    def leg_lengths(self) -> np.ndarray:
+        """Leg lengths [m] (6,)."""
+        return self._chain.l0 + self._state.q[self._iq]
+
+    @property
+    def leg_velocities(self) -> np.ndarray:
+        """Leg rates [m/s] (6,)."""
+        return self._state.v[self._iv].copy()  # a strided view otherwise
+
+    @property
+    def leg_forces_applied(self) -> np.ndarray:
+        """Actuator forces of the last step after saturation [N] (6,)."""
+        return self._state.leg_forces_applied
+
+    @property
+    def friction_forces(self) -> np.ndarray:
+        """Leg friction of the last step [N] (6,)."""
+        return self._state.friction_forces
+
+    @property
+    def end_stop_forces(self) -> np.ndarray:
+        """End-stop forces of the last step [N] (6,), positive extends."""
+        return self._state.end_stop_forces
+
+    @property
+    def end_stop_contact(self) -> np.ndarray:
+        """Legs that were past a stroke end in the last step, (6,) bool."""
+        return self._state.end_stop_contact
+
+    @property
+    def face_wrench_applied(self) -> np.ndarray:
+        """External wrench of the last step at the end face, world axes [N, N*m] (6,)."""
+        return self._state.face_wrench_world
+
+    def stroke_penetration(self) -> np.ndarray:
+        """How far each leg is past its stroke end [m] (6,), 0 inside the stroke."""
+        s = self._state.q[self._iq]
+        return np.maximum(np.abs(s) - self._half_stroke, 0.0)
+
+    def platform_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Platform frame (p [m], R) in the world."""
+        return self._chain.platform_pose(self._state.q)
+
+    def platform_twist(self) -> tuple[np.ndarray, np.ndarray]:
+        """(velocity of the platform origin [m/s], angular velocity [rad/s]), world axes."""
+        _, R = self.platform_pose()
+        f = self._ff_v
+        return R @ self._state.v[f : f + 3], R @ self._state.v[f + 3 : f + 6]
+
+    def face_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """End-face centre [m] and its axes (parallel to the platform's) in the world."""
+        p, R = self.platform_pose()
+        return p + R @ self._face_in_platform, R
+
+    def face_twist(self) -> tuple[np.ndarray, np.ndarray]:
+        """(velocity of the end-face centre [m/s], angular velocity [rad/s]), world axes."""
+        _, R = self.platform_pose()
+        v, w = self.platform_twist()
+        return v + _cross(w, R @ self._face_in_platform), w
+
+    def sensor_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Sensor flange origin [m] and axes in the world."""
+        p, R = self.platform_pose()
+        return p + R @ self._sensor_in_platform, R
+
+    def leg_jacobian(self) -> np.ndarray:
+        """J (6, 6) at the current pose: leg rates = J @ [v_origin; w]."""
+        return jacobian(self.geometry, *self.platform_pose())
+
+    def constraint_residual(self) -> float:
+        """Largest distance between a leg tip and its platform joint point [m]."""
+        return self._chain.constraint_residual(self._state.q)
+
+    def kinetic_energy(self) -> float:
+        """Kinetic energy of the whole moving system [J]."""
+        c = self._chain
+        st = self._state
+        return float(0.5 * st.v @ pin.crba(c.model, c.data, st.q) @ st.v)
+
+    def leg_link_forces(self) -> np.ndarray:
+        """Force each leg exerts on the platform at its joint point in the last step,
+        world axes, (6, 3) [N] (from the constraint forces)."""
+        pin.forwardKinematics(self._chain.model, self._chain.data, self._state.prev_q)
+        oMi = self._chain.data.oMi
+        lam = self._state.constraint_forces.reshape(N_LEGS, 3)
+        out = np.empty((N_LEGS, 3))
+        for i, (j, tip) in enumerate(
+            zip(self._chain.idx.prismatic_joints, self._chain.tip_placements, strict=True)
+        ):
+            # lambda_c is the force on the leg tip (joint1) in its contact frame
+            out[i] = -((oMi[j] * tip).rotation @ lam[i])
+        return out
+
+    def load_motion(self) -> LoadMotion:
+        """Motion of the load beyond the flange over the last step, for the sensor model."""
+        st = self._state
+        f = self._ff_v
+        p, R = self._chain.platform_pose(st.prev_q)
+        v_l, w_l = st.prev_v[f : f + 3], st.prev_v[f + 3 : f + 6]
+        a_l, dw_l = st.ddq[f : f + 3], st.ddq[f + 3 : f + 6]
+        r = self._com_in_platform
+        # classical acceleration of a body-fixed point from the spatial (body) acceleration
+        a_com = R @ (a_l + _cross(dw_l, r) + _cross(w_l, v_l + _cross(w_l, r)))
+        return LoadMotion(
+            R_world_sensor=R,
+            sensor_position=p + R @ self._sensor_in_platform,
+            face_position=p + R @ self._face_in_platform,
+            com_position=p + R @ r,
+            com_acceleration=a_com,
+            angular_velocity=R @ w_l,
+            angular_acceleration=R @ dw_l,
+            gravity=self._gravity,
+            face_wrench_world=st.face_wrench_world,
+            payload=self.payload,
+        )
