@@ -60,16 +60,6 @@ def cradle(geometry: StewartGeometry) -> trimesh.Trimesh:
     return mesh
 
 
-def movable_segment(geometry: StewartGeometry) -> trimesh.Trimesh:
-    """Movable segment body: a cylinder along Y ending at the end face (frame origin)."""
-    mesh = trimesh.creation.cylinder(
-        radius=geometry.segment_radius, height=geometry.segment_length, sections=2 * SECTIONS
-    )
-    mesh.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))
-    mesh.apply_translation([0.0, -0.5 * geometry.segment_length, 0.0])
-    return mesh
-
-
 def stl_bytes(mesh: trimesh.Trimesh) -> bytes:
     """Binary STL of ``mesh`` with vertices rounded to 1e-9 m (stable bytes)."""
     mesh = trimesh.Trimesh(np.round(mesh.vertices, 9), mesh.faces, process=False)
@@ -86,5 +76,4 @@ def robot_meshes(geometry: StewartGeometry) -> dict[str, trimesh.Trimesh]:
         "platform_plate.stl": platform_plate(geometry),
         "sensor.stl": sensor_body(geometry),
         "cradle.stl": cradle(geometry),
-        "movable_segment.stl": movable_segment(geometry),
     }

@@ -18,8 +18,6 @@ Run ``python -m robot.segment_meshes ASSETS_DIR`` to (re)write the files.
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -188,28 +186,3 @@ def segment_meshes(geometry: SegmentGeometry | None = None) -> dict[str, trimesh
         "fixed_segment.stl": fixed_segment_mesh(g),
         "support.stl": support_mesh(g),
     }
-
-
-def stl_bytes(mesh: trimesh.Trimesh) -> bytes:
-    """Binary STL of ``mesh``, vertices rounded to 1e-9 m (stable bytes)."""
-    mesh = trimesh.Trimesh(np.round(mesh.vertices, 9), mesh.faces, process=False)
-    return trimesh.exchange.stl.export_stl(mesh)
-
-
-def write_segment_meshes(
-    assets_dir: str | Path, geometry: SegmentGeometry | None = None
-) -> dict[str, Path]:
-    """Write movable_segment.stl, fixed_segment.stl and support.stl into ``assets_dir``."""
-    out = Path(assets_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    written = {}
-    for name, mesh in segment_meshes(geometry).items():
-        path = out / name
-        path.write_bytes(stl_bytes(mesh))
-        written[name] = path
-    return written
-
-
-if __name__ == "__main__":  # pragma: no cover
-    for path in write_segment_meshes(sys.argv[1] if len(sys.argv) > 1 else "assets").values():
-        print(path)

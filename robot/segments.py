@@ -80,7 +80,7 @@ class SegmentGeometry:
     hole_chamfer_angle_deg: float = 45.0
     hole_depth: float = 0.035
     pin_angles_deg: tuple[float, ...] = DEFAULT_PIN_ANGLES_DEG
-    support_axis_height: float = 0.9
+    support_axis_height: float = 0.96  # the movable face height at the robot home pose
 
     def __post_init__(self) -> None:
         angles = tuple(float(a) for a in np.asarray(self.pin_angles_deg, dtype=float).ravel())

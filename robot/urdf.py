@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from robot.geometry import StewartGeometry, cuboid_inertia, cylinder_inertia
+from robot.geometry import StewartGeometry, cylinder_inertia
 
 ASSETS_DIR = Path(__file__).resolve().parent.parent / "assets"
 URDF_NAME = "stewart.urdf"
@@ -47,7 +47,7 @@ def _origin(xyz=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0)) -> str:
 def _inertial(mass: float, com, inertia) -> str:
     ixx, iyy, izz = inertia
     return (
-        f"<inertial>{_origin(com)}<mass value=\"{_f(mass)}\"/>"
+        f'<inertial>{_origin(com)}<mass value="{_f(mass)}"/>'
         f'<inertia ixx="{_f(ixx)}" ixy="0" ixz="0" iyy="{_f(iyy)}" iyz="0" izz="{_f(izz)}"/>'
         "</inertial>"
     )
@@ -82,7 +82,12 @@ def leg_frame_rotations(geometry: StewartGeometry) -> np.ndarray:
 def build_urdf(geometry: StewartGeometry) -> str:
     """The URDF text for ``geometry``."""
     g = geometry
-    steel, dark, plate, gold = "0.6 0.62 0.66 1", "0.2 0.2 0.22 1", "0.35 0.45 0.6 1", "0.8 0.7 0.3 1"
+    steel, dark, plate, gold = (
+        "0.6 0.62 0.66 1",
+        "0.2 0.2 0.22 1",
+        "0.35 0.45 0.6 1",
+        "0.8 0.7 0.3 1",
+    )
     parts = ['<?xml version="1.0"?>', '<robot name="stewart_dock">']
     parts.append(
         f'<link name="base_link">{_inertial(200.0, (0, 0, -0.02), (10.0, 10.0, 20.0))}'
@@ -140,11 +145,13 @@ def build_urdf(geometry: StewartGeometry) -> str:
 
 
 def generated_files(geometry: StewartGeometry) -> dict[str, bytes]:
-    """Every generated asset: relative path -> bytes (URDF and robot meshes)."""
-    from robot import meshes  # local import keeps URDF text generation free of trimesh
+    """Every generated asset: relative path -> bytes (URDF, robot and segment meshes)."""
+    # local imports keep URDF text generation free of trimesh
+    from robot import meshes, segment_meshes
 
     files = {URDF_NAME: build_urdf(geometry).encode()}
-    for name, mesh in meshes.robot_meshes(geometry).items():
+    all_meshes = {**meshes.robot_meshes(geometry), **segment_meshes.segment_meshes()}
+    for name, mesh in all_meshes.items():
         files[f"{MESH_DIR}/{name}"] = meshes.stl_bytes(mesh)
     return files
 

@@ -10,14 +10,13 @@ import pytest
 import trimesh
 
 from robot.errors import GeometryError
+from robot.meshes import stl_bytes
 from robot.segment_meshes import (
     MESH_FILES,
     fixed_segment_mesh,
     movable_segment_mesh,
     segment_meshes,
-    stl_bytes,
     support_mesh,
-    write_segment_meshes,
 )
 from robot.segments import (
     SegmentGeometry,
@@ -116,16 +115,17 @@ def test_worst_case_capture_range_stays_inside_the_catch_radius():
 
 
 def test_meshes_are_deterministic_bytes(tmp_path):
-    a = write_segment_meshes(tmp_path / "a")
-    b = write_segment_meshes(tmp_path / "b")
+    a = {name: stl_bytes(mesh) for name, mesh in segment_meshes().items()}
+    b = {name: stl_bytes(mesh) for name, mesh in segment_meshes().items()}
     assert sorted(a) == sorted(MESH_FILES)
     for name in MESH_FILES:
-        data = a[name].read_bytes()
-        assert data == b[name].read_bytes()
+        data = a[name]
+        assert data == b[name]
         assert len(data) == 84 + 50 * len(segment_meshes()[name].faces)  # binary STL
-        loaded = trimesh.load(a[name], file_type="stl")
+        (tmp_path / name).write_bytes(data)
+        loaded = trimesh.load(tmp_path / name, file_type="stl")
         assert len(loaded.faces) == len(segment_meshes()[name].faces)
-    assert stl_bytes(movable_segment_mesh()) == a["movable_segment.stl"].read_bytes()
+    assert stl_bytes(movable_segment_mesh()) == a["movable_segment.stl"]
 
 
 def _closed(mesh):
