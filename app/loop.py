@@ -354,6 +354,8 @@ class DockingLoop:
         ref = self._reference(plan, adm)
         dyn = self.nominal.leg_dynamics(ref.p, ref.R)
         contact_wrench, contact = self._substeps(ref, dyn, t)
+        if self.phase is DockingPhase.RIGID_COLLISION:
+            self._fault("rigid_collision")
         self.tick_count += 1
         face_p, face_R = plant.face_pose()
         check = check_pose(g, ref.p, ref.R)

@@ -112,13 +112,17 @@ def docking(
     approach_time: float = 3.0,
     insert_time: float = 15.0,
     approach_stop: float = 0.001,
-    preload: float = 2e-4,
+    preload: float = 2.0e-3,
     tail: float = 4.0,
 ) -> Scenario:
     """Process 1 (approach without contact), then Process 2 (insertion) along +Y.
 
     The approach stops ``approach_stop`` [m] before the pin tips reach the movable face; the
-    insertion ends ``preload`` [m] past the nominal seating, so the faces are pressed together.
+    insertion ends ``preload`` [m] past the nominal seating, so the faces are pressed together:
+    with the servo's axial stiffness that is a push of about 25 N, enough for the seating
+    contact to overcome the rotational admittance springs (K_P = 8 N*m/deg) that pull the
+    face back toward the planned (misaligned) attitude. With 0.2 mm the faces stay 0.5 mm
+    apart at the rim.
     """
     start = cell.start_face_pose
     contact_gap = cell.segments.pin_protrusion + approach_stop

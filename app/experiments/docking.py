@@ -1,0 +1,193 @@
+"""``docking`` (paper Figs. 10-12): the segment docking run end to end.
+
+Process 1 brings the movable segment along +Y toward the (misaligned) fixed segment without
+contact; Process 2 inserts the six locating pins while FVDAC adjusts X, Z and the three
+rotations from the interaction wrench, Y following the plan. With ``compliance="off"`` the
+robot only follows the planned trajectory. The run stops when the segments are docked (all
+pins at full depth, faces seated) and held for ``hold_after_dock`` [s], or when a contact
+force exceeds the rigid-collision limit (the loop then holds the robot).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from app.experiments.recording import (
+    out_dir,
+    print_summary,
+    run_loop,
+    stack,
+    write_csv,
+    write_json,
+)
+from app.loop import DockingLoop, LoopConfig
+from app.world import Misalignment
+from robot.docking_state import DockingPhase
+
+AXES = ("X", "Y", "Z", "RX", "RY", "RZ")
+
+
+def simulate(
+    compliance: bool = True,
+    misalignment: Misalignment | None = None,
+    seed: int = 0,
+    motion: str = "arsmc",
+    hold_after_dock: float = 1.0,
+    progress: bool = True,
+):
+    """One docking run; returns (summary, columns, records, loop)."""
+    cfg = LoopConfig(
+        scenario="docking",
+        compliance=compliance,
+        misalignment=misalignment or Misalignment(),
+        seed=seed,
+        motion=motion,
+    )
+    loop = DockingLoop(cfg)
+    docked_at: list[float] = []
+
+    def stop(lp: DockingLoop) -> bool:
+        if lp.phase is DockingPhase.DOCKED and not docked_at:
+            docked_at.append(lp.t)
+        if docked_at and lp.t >= docked_at[0] + hold_after_dock:
+            return True
+        return "rigid_collision" in lp.faults and lp.t >= _collision_time(lp) + 0.5
+
+    label = f"docking compliance {'on' if compliance else 'off'}"
+    records, wall = run_loop(
+        loop, loop.scenario.duration, label=label, stop=stop, progress=progress
+    )
+    t = stack(records, "t")
+    phases = [r.phase for r in records]
+    force = stack(records, "contact_force_max")
+    first_docked = next((t[i] for i, p in enumerate(phases) if p == "docked"), None)
+    summary = {
+        "compliance": "on" if compliance else "off",
+        "misalignment": {
+            "x_mm": cfg.misalignment.x_mm,
+            "z_mm": cfg.misalignment.z_mm,
+            "rx_deg": cfg.misalignment.rx_deg,
+            "ry_deg": cfg.misalignment.ry_deg,
+            "rz_deg": cfg.misalignment.rz_deg,
+        },
+        "seed": seed,
+        "motion": motion,
+        "docked": first_docked is not None and "rigid_collision" not in phases,
+        "rigid_collision": "rigid_collision" in phases,
+        "peak_contact_force_n": float(force.max()),
+        "peak_face_wrench": {
+            a: float(np.abs(stack(records, "wrench_contact")[:, i]).max())
+            for i, a in enumerate(AXES)
+        },
+        "time_to_dock_s": float(first_docked) if first_docked is not None else None,
+        "final_phase": phases[-1],
+        "faults": list(loop.faults),
+        "sim_time_s": float(t[-1]),
+        "wall_time_s": wall,
+        "sim_seconds_per_wall_second": float(t[-1] / wall) if wall > 0 else None,
+    }
+    columns = _columns(records, loop)
+    return summary, columns, records, loop
+
+
+def _collision_time(loop: DockingLoop) -> float:
+    if not hasattr(loop, "_collision_t"):
+        loop._collision_t = loop.t
+    return loop._collision_t
+
+
+def _columns(records, loop) -> dict:
+    t = stack(records, "t")
+    contact = stack(records, "wrench_contact")
+    sensed = stack(records, "wrench_face")
+    act = stack(records, "face_actual")
+    plan = stack(records, "face_planned")
+    alpha = stack(records, "alpha")
+    damping = stack(records, "damping")
+    cols = {"t [s]": t}
+    for i, a in enumerate(AXES):
+        unit = "N" if i < 3 else "N*m"
+        cols[f"contact {a} [{unit}]"] = contact[:, i]
+        cols[f"sensed {a} [{unit}]"] = sensed[:, i]
+    start = loop.scenario.start_face_pose
+    for i, a in enumerate(AXES):
+        scale, unit = (1e3, "mm") if i < 3 else (np.degrees(1.0), "deg")
+        cols[f"pose {a} [{unit}]"] = (act[:, i] - start[i]) * scale
+        cols[f"planned {a} [{unit}]"] = (plan[:, i] - start[i]) * scale
+    cols["alpha X"] = alpha[:, 0]
+    cols["K_D X [N*s^gamma/m]"] = damping[:, 0]
+    cols["max contact force [N]"] = stack(records, "contact_force_max")
+    depths = stack(records, "pin_depths")
+    for k in range(depths.shape[1]):
+        cols[f"pin {k + 1} depth [mm]"] = depths[:, k] * 1e3
+    return cols
+
+
+def run(
+    out: Path,
+    compliance: str = "on",
+    misalignment: str | None = None,
+    seed: int = 0,
+    motion: str = "arsmc",
+    progress: bool = True,
+) -> dict:
+    out = out_dir(out)
+    mis = Misalignment.parse(misalignment) if misalignment else Misalignment()
+    summary, columns, _, _ = simulate(compliance == "on", mis, seed, motion, progress=progress)
+    summary["paper"] = {"peak_force_x_n": 96.7, "peak_force_z_n": 48.4, "docked_at_s": 20.0}
+    write_csv(out / "timeseries.csv", columns)
+    write_json(out / "summary.json", summary)
+    _plot_wrench_pose(out / "wrench_pose.png", columns)
+    _plot_alpha(out / "alpha_damping_x.png", columns)
+    print_summary(f"docking (compliance {compliance})", summary)
+    return summary
+
+
+def _plot_wrench_pose(path: Path, c: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = c["t [s]"]
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex=True)
+    for col, (lo, unit_f, unit_p) in enumerate(((0, "N", "mm"), (3, "N*m", "deg"))):
+        for i in range(lo, lo + 3):
+            a = AXES[i]
+            axes[0, col].plot(t, c[f"contact {a} [{unit_f}]"], label=a)
+            axes[1, col].plot(t, c[f"pose {a} [{unit_p}]"], label=a)
+        axes[0, col].set_ylabel(f"interaction {'force' if lo == 0 else 'moment'} [{unit_f}]")
+        axes[1, col].set_ylabel(f"{'position' if lo == 0 else 'attitude'} change [{unit_p}]")
+        axes[1, col].set_xlabel("t [s]")
+    for ax in axes.ravel():
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    fig.suptitle("Interaction wrench and end-face pose during docking (cf. paper Fig. 11)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plot_alpha(path: Path, c: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = c["t [s]"]
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    axes[0].plot(t, c["contact X [N]"])
+    axes[0].set_ylabel("F_X [N]")
+    axes[1].plot(t, c["alpha X"], color="C1")
+    axes[1].set_ylabel("alpha")
+    axes[2].plot(t, np.asarray(c["K_D X [N*s^gamma/m]"]) * 1e-3, color="C2")
+    axes[2].set_ylabel("K_D X [N*s^gamma/mm]")
+    axes[2].set_xlabel("t [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle("Adjustment coefficient and damping on X (cf. paper Fig. 12)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
