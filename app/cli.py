@@ -1,10 +1,23 @@
-"""The ``stewart-dock`` command line: one subcommand per job."""
+"""The ``stewart-dock`` command line: one subcommand per job.
+
+- ``console``: the operator console (viser) on the simulated plant; the README's run command.
+- ``experiment NAME --out DIR``: the paper's experiments, headless.
+- ``demo``: a headless run of the docking loop with a one-screen summary.
+- ``bench NAME``: one of the benchmarks under benchmarks/.
+- ``assets``: regenerate the URDF and meshes in assets/.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
+import runpy
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
+
+TOKEN_ENV = "STEWART_DOCK_TOKEN"
+BENCH_DIR = Path(__file__).resolve().parent.parent / "benchmarks"
 
 
 def _cmd_assets(args: argparse.Namespace) -> int:
@@ -15,6 +28,112 @@ def _cmd_assets(args: argparse.Namespace) -> int:
     return 0
 
 
+def _loop_config(args: argparse.Namespace):
+    from app.loop import LoopConfig
+    from app.world import Misalignment
+
+    mis = Misalignment.parse(args.misalignment) if args.misalignment else Misalignment()
+    return LoopConfig(
+        scenario=args.scenario,
+        order=args.order,
+        damping=args.damping,
+        motion=args.controller,
+        misalignment=mis,
+        seed=args.seed,
+    )
+
+
+def _cmd_console(args: argparse.Namespace) -> int:
+    from app.console import run_console
+    from app.runtime import ProcessRuntime, Runtime
+
+    token = args.token or os.environ.get(TOKEN_ENV) or None
+    loopback = args.host in ("127.0.0.1", "localhost", "::1")
+    if not loopback and not token:
+        print(
+            f"refusing to serve on {args.host} without an access token: pass --token or set "
+            f"{TOKEN_ENV}",
+            file=sys.stderr,
+        )
+        return 2
+    config = _loop_config(args)
+    cls = ProcessRuntime if args.isolate else Runtime
+    run_console(args.host, args.port, token, lambda: cls(config, speed=args.speed))
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from app.experiments import docking
+
+    docking.run(Path(args.out), compliance="on", misalignment=args.misalignment, seed=args.seed)
+    return 0
+
+
+def _cmd_experiment(args: argparse.Namespace) -> int:
+    from app.experiments import admittance_step, docking, response, tables, tracking
+
+    out = Path(args.out)
+    name = args.name
+    if name == "admittance-step":
+        summary = admittance_step.run(
+            axis=args.axis,
+            wrench=args.wrench,
+            order=args.order,
+            damping=args.damping,
+            duration=args.duration,
+            out_dir=out,
+            alpha_form=args.alpha_form,
+        )
+        for key in ("rise_time_s", "overshoot_pct", "settling_time_s", "final_value"):
+            print(f"  {key:<20} {summary.get(key)}")
+    elif name == "response":
+        response.run(out, seed=args.seed, damping=args.damping)
+    elif name == "tracking":
+        tracking.run(out, controller=args.controller, seed=args.seed)
+    elif name == "docking":
+        docking.run(
+            out,
+            compliance=args.compliance,
+            misalignment=args.misalignment,
+            seed=args.seed,
+            motion=args.controller,
+        )
+    elif name == "table2":
+        tables.table2(
+            out, seeds=tuple(range(args.seed, args.seed + args.repetitions)), damping=args.damping
+        )
+    elif name == "table3":
+        tables.table3(out, seeds=tuple(range(args.seed, args.seed + args.repetitions)))
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    script = BENCH_DIR / f"{args.name.replace('-', '_')}.py"
+    if not script.is_file():
+        names = sorted(p.stem for p in BENCH_DIR.glob("*.py"))
+        print(f"unknown benchmark {args.name!r}; one of: {', '.join(names)}", file=sys.stderr)
+        return 2
+    sys.argv = [str(script), *args.rest]
+    runpy.run_path(str(script), run_name="__main__")
+    return 0
+
+
+def _add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
+    if scenario:
+        p.add_argument(
+            "--scenario", default="hold", choices=("hold", "response", "tracking", "docking")
+        )
+    p.add_argument("--order", default="fractional", choices=("fractional", "integer"))
+    p.add_argument("--damping", default="variable", choices=("variable", "fixed"))
+    p.add_argument("--controller", default="arsmc", choices=("arsmc", "inverse-dynamics"))
+    p.add_argument(
+        "--misalignment",
+        default=None,
+        help="X,Z,RX,RY,RZ of the fixed segment [mm, mm, deg, deg, deg]",
+    )
+    p.add_argument("--seed", type=int, default=0)
+
+
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     parser = argparse.ArgumentParser(
         prog="stewart-dock",
@@ -22,6 +141,42 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     )
     sub = parser.add_subparsers(dest="command", required=True)
     handlers: dict[str, Callable] = {}
+
+    p = sub.add_parser("console", help="start the operator console on the simulated plant")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8080)
+    p.add_argument(
+        "--token", default=None, help=f"access token (required beyond loopback; or set {TOKEN_ENV})"
+    )
+    p.add_argument("--isolate", action="store_true", help="run the loop in its own process")
+    p.add_argument("--speed", type=float, default=1.0, help="sim speed x real time")
+    _add_run_options(p)
+    handlers["console"] = _cmd_console
+
+    p = sub.add_parser("experiment", help="run one of the paper's experiments headless")
+    p.add_argument(
+        "name", choices=("admittance-step", "response", "tracking", "docking", "table2", "table3")
+    )
+    p.add_argument("--out", required=True, help="output directory")
+    _add_run_options(p, scenario=False)
+    p.add_argument("--axis", default="z", choices=("x", "y", "z", "rx", "ry", "rz"))
+    p.add_argument("--wrench", type=float, default=20.0, help="step value [N or N*m]")
+    p.add_argument("--duration", type=float, default=10.0, help="[s]")
+    p.add_argument("--alpha-form", default="paper", choices=("paper", "normalised"))
+    p.add_argument("--compliance", default="on", choices=("on", "off"))
+    p.add_argument("--repetitions", type=int, default=5)
+    handlers["experiment"] = _cmd_experiment
+
+    p = sub.add_parser("demo", help="headless docking run with a one-screen summary")
+    p.add_argument("--out", default="out/demo")
+    p.add_argument("--misalignment", default=None)
+    p.add_argument("--seed", type=int, default=0)
+    handlers["demo"] = _cmd_demo
+
+    p = sub.add_parser("bench", help="run a benchmark script from benchmarks/")
+    p.add_argument("name")
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+    handlers["bench"] = _cmd_bench
 
     sub.add_parser("assets", help="regenerate the URDF and meshes in assets/")
     handlers["assets"] = _cmd_assets

@@ -51,6 +51,7 @@ from robot.reachability import check_pose
 from robot.sensor import SensorParams, SixAxisSensor
 
 MOTION_CONTROLLERS = ("arsmc", "inverse-dynamics")
+MOTION_BLEND_TIME = 0.2  # [s] a switch of motion controller blends the two leg forces
 
 
 class LoopError(ValueError):
@@ -139,9 +140,11 @@ class DockingLoop:
         self.geometry = geometry or StewartGeometry()
         self.cell = DockingCell(geometry=self.geometry, misalignment=self.config.misalignment)
         self.plant = StewartPlant(self.geometry, plant_params)
-        self._base_admittance = admittance or AdmittanceParams.paper_defaults(
+        self.admittance_params = admittance or AdmittanceParams.paper_defaults(
             order=self.config.order, damping=self.config.damping
         )
+        self.motion = self.config.motion
+        self._blend: tuple[str, float] | None = None  # (previous motion, start time)
         self.arsmc = ArsmcController(arsmc or ArsmcParams.paper_defaults())
         self.inverse_dynamics = inverse_dynamics or InverseDynamicsParams.paper_defaults()
         self.nominal = NominalModel(self.geometry, cache_tolerance=1e-5)
@@ -191,9 +194,9 @@ class DockingLoop:
         self.sensor = SixAxisSensor(rng, sensor_params)
         self.sensing = SensingPipeline(self._sensing_params())
         self.sensing.tare()  # zero drift (and payload error) removed at rest, first 0.2 s
-        self.admittance = AdmittanceController(
-            replace(self._base_admittance, compliant=scenario.mask), h=self.config.control_dt
-        )
+        self.admittance_params = replace(self.admittance_params, compliant=scenario.mask)
+        self.admittance = AdmittanceController(self.admittance_params, h=self.config.control_dt)
+        self._blend = None
         self.arsmc.reset()
         self.injector.reset()
         self._pending_injections = sorted(scenario.injections, key=lambda i: i.t)
@@ -272,8 +275,58 @@ class DockingLoop:
                 self.injector.end_drag(self.t, owner=command.client)
         elif kind == "tare":
             self.sensing.tare()
+        elif kind == "admittance":
+            self._retune_admittance(dict(command.args))
+        elif kind == "controllers":
+            self._set_controllers(dict(command.args))
+        elif kind == "arsmc":
+            merged = {**self.arsmc.params.to_paper_units(), **dict(command.args)}
+            self.arsmc.retune(ArsmcParams.from_paper_units(**merged))
+        elif kind == "filter":
+            self.sensing.retune(replace(self.sensing.params, cutoff_hz=command.get("cutoff_hz")))
+        elif kind == "gravity_compensation":
+            enabled = command.get("enabled")
+            if not isinstance(enabled, bool):
+                raise ValueError(f"enabled must be true or false, got {enabled!r}")
+            self.sensing.retune(replace(self.sensing.params, gravity_compensation=enabled))
         else:
             raise ValueError(f"unknown command {kind!r}")
+
+    def _retune_admittance(self, args: dict) -> None:
+        """New admittance parameters in paper units, applied bumplessly at the next tick."""
+        unknown = set(args) - {
+            "M_D",
+            "K_Dc",
+            "K_Pc",
+            "beta",
+            "gamma",
+            "alpha_form",
+            "force_scale",
+            "mask",
+            "order",
+            "damping",
+        }
+        if unknown:
+            raise ValueError(f"unknown admittance parameter(s) {sorted(unknown)}")
+        paper = self.admittance_params.to_paper_units()
+        if "mask" in args:
+            args["compliant"] = tuple(args.pop("mask"))
+        paper.update(args)
+        new = AdmittanceParams.from_paper_units(
+            paper.pop("M_D"), paper.pop("K_Dc"), paper.pop("K_Pc"), **paper
+        )
+        self.admittance.retune(new)
+        self.admittance_params = new
+
+    def _set_controllers(self, args: dict) -> None:
+        motion = args.pop("motion", self.motion)
+        if motion not in MOTION_CONTROLLERS:
+            raise ValueError(f"motion must be one of {MOTION_CONTROLLERS}, got {motion!r}")
+        if args:
+            self._retune_admittance(args)
+        if motion != self.motion:
+            self._blend = (self.motion, self.t)
+            self.motion = motion
 
     def estop(self) -> None:
         """Latch the E-stop: hold the measured pose until ``clear_estop``."""
@@ -417,20 +470,15 @@ class DockingLoop:
             l_d = ref.lengths + ref.rates * tau + 0.5 * ref.accelerations * tau * tau
             ld_dot = ref.rates + ref.accelerations * tau
             x, x_dot = plant.leg_lengths, plant.leg_velocities
-            if cfg.motion == "arsmc":
-                u = self.arsmc.step(x, x_dot, l_d, ld_dot, ref.accelerations, dyn.gravity_forces, h)
-                self._sliding = self.arsmc.s
-            else:
-                u = inverse_dynamics_step(
-                    self.inverse_dynamics,
-                    x,
-                    x_dot,
-                    l_d,
-                    ld_dot,
-                    ref.accelerations,
-                    dyn.inertia,
-                    dyn.gravity_forces,
-                )
+            u = self._motion_step(self.motion, x, x_dot, l_d, ld_dot, ref, dyn, h)
+            if self._blend is not None:
+                previous, t_switch = self._blend
+                lam = (t0 + tau - t_switch) / MOTION_BLEND_TIME
+                if lam >= 1.0:
+                    self._blend = None
+                else:
+                    u_old = self._motion_step(previous, x, x_dot, l_d, ld_dot, ref, dyn, h)
+                    u = lam * u + (1.0 - lam) * u_old
             self._u = u
             p_face, R_face = plant.face_pose()
             v_face, w_face = plant.face_twist()
@@ -446,6 +494,22 @@ class DockingLoop:
                 self._fault("command_rejected")
                 break
         return wrench, contact
+
+    def _motion_step(self, motion, x, x_dot, l_d, ld_dot, ref, dyn, h) -> np.ndarray:
+        if motion == "arsmc":
+            u = self.arsmc.step(x, x_dot, l_d, ld_dot, ref.accelerations, dyn.gravity_forces, h)
+            self._sliding = self.arsmc.s
+            return u
+        return inverse_dynamics_step(
+            self.inverse_dynamics,
+            x,
+            x_dot,
+            l_d,
+            ld_dot,
+            ref.accelerations,
+            dyn.inertia,
+            dyn.gravity_forces,
+        )
 
     # -- read-out ------------------------------------------------------------------------------
     def telemetry(self) -> TickRecord | None:

@@ -1,0 +1,328 @@
+"""The console process: a viser server on a loopback port, the Console frame loop, the token.
+
+``run_console`` is what ``stewart-dock console`` calls (blocking); ``build_console`` wires a
+Console onto an existing server and runtime (non-blocking, for tests). The console only talks
+to the runtime through :class:`RuntimeLike` (commands in, immutable snapshots out), so the
+runtime may live in this process or behind a proxy to another one.
+
+Security: viser has no authentication and would bind 0.0.0.0. We bind 127.0.0.1 by default;
+with an access token (given, or generated when binding a non-loopback host) every browser
+may watch, but only a browser that entered the token in its own "Access" box may steer.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import secrets
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from app.console.panels import ControlPanel, client_name
+from app.console.plots import LivePlots
+from app.console.scene import ConsoleScene, wxyz_to_matrix
+from app.console.specs import DragSpring
+from app.console.status import StatusLine
+from app.messages import Command, Snapshot
+from robot.geometry import StewartGeometry
+from robot.kinematics import pose_to_matrix
+
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 8080
+
+
+@runtime_checkable
+class RuntimeLike(Protocol):
+    """What the console needs of the runtime loop (app/runtime.py)."""
+
+    geometry: StewartGeometry
+
+    def submit(self, cmd: Command) -> None:
+        """Queue a command (thread-safe); refusals come back in a later Snapshot."""
+
+    def latest(self) -> Snapshot:
+        """The newest immutable snapshot."""
+
+    def fixed_face_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """(p [m], R) of the fixed segment's mating face in the world."""
+
+    def start(self) -> None: ...
+
+    def stop(self) -> None: ...
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+class TokenGate:
+    """Which browsers may steer. Without a token, all; with one, those that entered it."""
+
+    def __init__(self, server, token: str | None) -> None:
+        if token is not None and (not isinstance(token, str) or len(token) < 8):
+            raise ValueError("an access token must be a string of at least 8 characters")
+        self.token = token
+        self._unlocked: set[int] = set()
+        self._lock = threading.Lock()
+        if token is not None:
+            server.on_client_connect(self._on_connect)
+            server.on_client_disconnect(self._on_disconnect)
+
+    def authorised(self, client_id: int) -> bool:
+        if self.token is None:
+            return True
+        with self._lock:
+            return client_id in self._unlocked
+
+    def unlock(self, client_id: int, attempt: str) -> bool:
+        """Unlock ``client_id`` if ``attempt`` is the token (constant-time compare)."""
+        ok = isinstance(attempt, str) and secrets.compare_digest(
+            attempt.encode(), str(self.token).encode()
+        )
+        if ok:
+            with self._lock:
+                self._unlocked.add(client_id)
+        return ok
+
+    def _on_connect(self, client) -> None:
+        with client.gui.add_folder("Access", order=-100) as folder:
+            text = client.gui.add_text("access token", "")
+            button = client.gui.add_button("Unlock controls")
+
+        @button.on_click
+        def _(_event) -> None:
+            if self.unlock(client.client_id, text.value):
+                folder.remove()
+                client.add_notification(
+                    "Unlocked", "this browser may steer", auto_close_seconds=3.0
+                )
+            else:
+                text.value = ""
+                client.add_notification(
+                    "Wrong token", "controls stay locked", color="red", auto_close_seconds=3.0
+                )
+
+    def _on_disconnect(self, client) -> None:
+        with self._lock:
+            self._unlocked.discard(client.client_id)
+
+
+class Console:
+    """The operator console on ``server`` for ``runtime``; ``start()`` runs its frame loop.
+
+    Each frame (``frame_hz``) reads ``runtime.latest()`` and updates the 3D scene inside
+    ``server.atomic()``; the charts refresh at ``plot_hz``, the status line and the widgets'
+    runtime values at ``sync_hz``.
+    """
+
+    def __init__(
+        self,
+        server,
+        runtime: RuntimeLike,
+        *,
+        token: str | None = None,
+        environment_map: bool = True,
+        frame_hz: float = 25.0,
+        plot_hz: float = 10.0,
+        sync_hz: float = 5.0,
+        drag: DragSpring | None = None,
+    ) -> None:
+        self.server, self.runtime = server, runtime
+        self.drag_spring = drag or DragSpring()
+        self.frame_period = 1.0 / frame_hz
+        self._every_plot = max(1, round(frame_hz / plot_hz))
+        self._every_sync = max(1, round(frame_hz / sync_hz))
+        self.gate = TokenGate(server, token)
+        if not environment_map:  # the HDR map freezes software WebGL (SwiftShader) 10-12 s
+            server.scene.configure_environment_map(None)
+        server.initial_camera.position = (1.9, -1.5, 1.6)
+        server.initial_camera.look_at = (0.0, 0.35, 0.75)
+        gui = server.gui
+        gui.configure_theme(control_width="large")
+        self.status = StatusLine(gui)
+        tabs = gui.add_tab_group()
+        self.panel = ControlPanel(
+            server, runtime.submit, authorised=self.gate.authorised, tabs=tabs
+        )
+        with tabs.add_tab("Plots"):
+            self.plots = LivePlots(gui)
+        self.scene = ConsoleScene(server, runtime.geometry, runtime.fixed_face_pose())
+        self._drag_client: int | None = None
+        self._drag_lock = threading.Lock()
+        self.scene.drag_handle.on_update(self._on_drag)
+        server.on_client_disconnect(self._on_disconnect)
+        self._frame = 0
+        self._last_snapshot: Snapshot | None = None
+        self._fixed_key = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.frame_errors = 0
+
+    # -- the hand-drag spring ------------------------------------------------------------
+    async def _on_drag(self, event) -> None:
+        """Transform-controls lifecycle (async: runs in order on viser's event loop)."""
+        cid = event.client_id
+        if cid is None or not self.gate.authorised(cid):
+            return
+        with self._drag_lock:
+            if event.phase == "end":
+                if self._drag_client == cid:
+                    self._end_drag()
+                return
+            if self._drag_client not in (None, cid):
+                return  # someone else holds the handle
+            self._drag_client = cid
+            self.scene.dragging = True
+
+    def _end_drag(self) -> None:
+        cid = self._drag_client
+        self._drag_client = None
+        self.scene.dragging = False
+        self.runtime.submit(
+            Command.make("drag", client=client_name(cid), wrench=(0.0,) * 6, active=False)
+        )
+
+    def _on_disconnect(self, client) -> None:
+        with self._drag_lock:
+            if self._drag_client == client.client_id:
+                self._end_drag()
+
+    def _drag_pull(self, snap: Snapshot) -> None:
+        with self._drag_lock:
+            cid = self._drag_client
+            if cid is None:
+                return
+            face = np.asarray(snap.face_pose, dtype=float)
+            if not np.all(np.isfinite(face)):
+                return
+            p_face, R_face = pose_to_matrix(face)
+            handle = self.scene.drag_handle
+            wrench = self.drag_spring.pull(
+                handle.position, wxyz_to_matrix(handle.wxyz), p_face, R_face
+            )
+        self.runtime.submit(
+            Command.make("drag", client=client_name(cid), wrench=wrench, active=True)
+        )
+
+    # -- frames --------------------------------------------------------------------------
+    def update(self, snap: Snapshot | None = None) -> None:
+        """One console frame from ``snap`` (default: ``runtime.latest()``)."""
+        snap = self.runtime.latest() if snap is None else snap
+        self._frame += 1
+        new = snap is not self._last_snapshot
+        self._last_snapshot = snap
+        fixed_key = (snap.scenario, snap.tick == 0)
+        if fixed_key != self._fixed_key:  # the fixed face can move with a scenario or reset
+            self._fixed_key = fixed_key
+            self.scene.set_fixed_face(*self.runtime.fixed_face_pose())
+        if new:
+            with self.server.atomic():
+                self.scene.update(snap)
+            self.plots.sample(snap)
+        self._drag_pull(snap)  # every frame while dragging, even when paused
+        if self._frame % self._every_plot == 0:
+            self.plots.refresh()
+            self.scene.flush_paths()
+        if self._frame % self._every_sync == 0:
+            self.panel.sync(snap)
+            self.status.update(snap, self.panel.last_refusal, len(self.server.get_clients()))
+
+    def _loop(self) -> None:
+        next_t = time.perf_counter()
+        while not self._stop.is_set():
+            try:
+                self.update()
+            except Exception:  # a console frame must never take the runtime down
+                self.frame_errors += 1
+                if self.frame_errors <= 3:
+                    traceback.print_exc()
+            next_t += self.frame_period
+            delay = next_t - time.perf_counter()
+            if delay < 0.0:
+                next_t = time.perf_counter()  # late: skip, never burst
+            self._stop.wait(max(delay, 0.0))
+
+    def start(self) -> Console:
+        if self._thread is None:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._loop, name="console-frames", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+
+
+def make_server(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *, verbose: bool = False):
+    """A viser server bound to ``host``:``port`` (port 0: any free port; see ``get_port()``)."""
+    import viser
+
+    if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
+        raise ValueError(f"port must be an integer in [0, 65535], got {port!r}")
+    return viser.ViserServer(host=host, port=port, label="stewart-dock", verbose=verbose)
+
+
+def build_console(
+    server,
+    runtime: RuntimeLike,
+    *,
+    token: str | None = None,
+    environment_map: bool = True,
+    start: bool = True,
+    **kwargs,
+) -> Console:
+    """A Console for ``runtime`` on ``server``; its frame loop is started unless ``start=False``."""
+    console = Console(server, runtime, token=token, environment_map=environment_map, **kwargs)
+    return console.start() if start else console
+
+
+def run_console(
+    host: str,
+    port: int,
+    token: str | None,
+    runtime_factory: Callable[[], RuntimeLike],
+    *,
+    environment_map: bool = True,
+    stop_event: threading.Event | None = None,
+) -> None:
+    """Serve the console on ``host``:``port`` until Ctrl-C (or ``stop_event``); blocking.
+
+    A non-loopback ``host`` without a token gets a generated one, printed with the URL.
+    """
+    if token is None and not is_loopback(host):
+        token = secrets.token_urlsafe(12)
+    server = make_server(host, port)
+    runtime = runtime_factory()
+    console = None
+    try:
+        runtime.start()
+        console = build_console(server, runtime, token=token, environment_map=environment_map)
+        bound = server.get_port()
+        shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+        print(f"stewart-dock console: http://{shown}:{bound}/", flush=True)
+        if bound != port and port != 0:
+            print(f"(port {port} was busy; viser took {bound})", flush=True)
+        if token is not None:
+            print(f"access token (enter it in the browser's Access box): {token}", flush=True)
+        wait = stop_event or threading.Event()
+        while not wait.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if console is not None:
+            console.stop()
+        runtime.stop()
+        server.stop()

@@ -1,0 +1,47 @@
+"""The status line: sim time, real-time factor, tick lateness, overruns, phase and faults."""
+
+from __future__ import annotations
+
+import math
+
+_STATE_BADGE = {
+    "running": "RUNNING",
+    "paused": "paused",
+    "estop": "**E-STOP LATCHED** (clear it, then run)",
+    "fault": "**FAULT**",
+}
+
+
+def _num(x: float, fmt: str) -> str:
+    return format(x, fmt) if isinstance(x, int | float) and math.isfinite(x) else "-"
+
+
+def status_markdown(snap, console_refusal: str = "", clients: int | None = None) -> str:
+    """Markdown of the operator's status line for Snapshot ``snap``."""
+    state = _STATE_BADGE.get(snap.run_state, snap.run_state)
+    lines = [
+        f"{state} | scenario **{snap.scenario}** | phase **{snap.docking_phase}**",
+        f"sim time {_num(snap.t, '.2f')} s | RTF {_num(snap.real_time_factor, '.2f')} | "
+        f"lateness p50 {_num(snap.lateness_p50_ms, '.1f')} / p99 "
+        f"{_num(snap.lateness_p99_ms, '.1f')} ms | overruns {snap.overruns}",
+        "faults: " + (", ".join(snap.faults) if snap.faults else "none"),
+    ]
+    if snap.last_refusal:
+        lines.append(f"runtime refused: {snap.last_refusal}")
+    if console_refusal:
+        lines.append(f"console refused: {console_refusal}")
+    if clients is not None:
+        lines.append(f"browsers connected: {clients}")
+    return "  \n".join(lines)
+
+
+class StatusLine:
+    """A markdown element kept in step with the newest snapshot (sent only when it changes)."""
+
+    def __init__(self, gui) -> None:
+        self.handle = gui.add_markdown("starting ...")
+
+    def update(self, snap, console_refusal: str = "", clients: int | None = None) -> None:
+        text = status_markdown(snap, console_refusal, clients)
+        if self.handle.content != text:
+            self.handle.content = text

@@ -1,0 +1,130 @@
+"""``table2`` and ``table3``: five repetitions with different noise seeds, their means, and a
+Markdown table side by side with the paper's numbers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from app.experiments import response, tracking
+from app.experiments.recording import out_dir, print_summary, write_json
+
+PAPER_TABLE2 = {
+    "z_speed_improvement_pct": 51.16,
+    "z_overshoot_change_pct": -21.83,
+    "rz_speed_improvement_pct": 41.71,
+    "rz_overshoot_change_pct": 4.39,
+}
+PAPER_TABLE3 = {"inverse-dynamics": 1.20, "arsmc": 0.59, "reduction_pct": -50.83}
+
+
+def _mean(values) -> float | None:
+    vals = [v for v in values if v is not None]
+    return float(np.mean(vals)) if vals else None
+
+
+def _fmt(v, unit: str = "") -> str:
+    return "n/a" if v is None else f"{v:+.2f}{unit}" if unit == " %" else f"{v:.3f}{unit}"
+
+
+def table2(
+    out: Path, seeds=(0, 1, 2, 3, 4), damping: str = "variable", progress: bool = True
+) -> dict:
+    out = out_dir(out)
+    runs = []
+    for seed in seeds:
+        runs.append(
+            response.run(out / f"seed{seed}", seed=seed, damping=damping, progress=progress)
+        )
+    keys = [
+        "z_speed_improvement_pct",
+        "z_overshoot_change_pct",
+        "rz_speed_improvement_pct",
+        "rz_overshoot_change_pct",
+        "z_fractional_rise_time_s",
+        "z_integer_rise_time_s",
+        "z_fractional_overshoot_pct",
+        "z_integer_overshoot_pct",
+        "rz_fractional_rise_time_s",
+        "rz_integer_rise_time_s",
+        "rz_fractional_overshoot_pct",
+        "rz_integer_overshoot_pct",
+    ]
+    means = {k: _mean(r[k] for r in runs) for k in keys}
+    summary = {"seeds": list(seeds), "damping": damping, "mean": means, "paper": PAPER_TABLE2}
+    rows = [
+        ("Z translation, 20 N: response speed", "z_speed_improvement_pct"),
+        ("Z translation, 20 N: overshoot", "z_overshoot_change_pct"),
+        ("Z rotation, 2 N*m: response speed", "rz_speed_improvement_pct"),
+        ("Z rotation, 2 N*m: overshoot", "rz_overshoot_change_pct"),
+    ]
+    lines = [
+        f"| Table 2: fractional vs integer order ({damping} damping, mean of {len(seeds)} "
+        "seeds) | simulation | paper |",
+        "|---|---|---|",
+    ]
+    lines += [
+        f"| {label} | {_fmt(means[k], ' %')} | {PAPER_TABLE2[k]:+.2f} % |" for label, k in rows
+    ]
+    lines += [
+        "",
+        "| run (mean) | rise time 10-90 % [s] | overshoot [%] |",
+        "|---|---|---|",
+    ]
+    for axis, label in (("z", "Z, 20 N"), ("rz", "RZ, 2 N*m")):
+        for order in ("fractional", "integer"):
+            lines.append(
+                f"| {label}, {order} | {_fmt(means[f'{axis}_{order}_rise_time_s'])} | "
+                f"{_fmt(means[f'{axis}_{order}_overshoot_pct'])} |"
+            )
+    markdown = "\n".join(lines) + "\n"
+    (out / "table2.md").write_text(markdown)
+    write_json(out / "summary.json", summary)
+    print(markdown)
+    return summary
+
+
+def table3(out: Path, seeds=(0, 1, 2, 3, 4), progress: bool = True) -> dict:
+    out = out_dir(out)
+    peaks: dict[str, list[float]] = {"inverse-dynamics": [], "arsmc": []}
+    for controller in peaks:
+        for seed in seeds:
+            s = tracking.run(
+                out / f"{controller}_seed{seed}",
+                controller=controller,
+                seed=seed,
+                progress=progress,
+            )
+            peaks[controller].append(s["peak_tracking_error_mm"])
+    mean_id = float(np.mean(peaks["inverse-dynamics"]))
+    mean_sm = float(np.mean(peaks["arsmc"]))
+    reduction = 100.0 * (mean_sm - mean_id) / mean_id
+    summary = {
+        "seeds": list(seeds),
+        "peak_tracking_error_mm": peaks,
+        "mean_peak_tracking_error_mm": {"inverse-dynamics": mean_id, "arsmc": mean_sm},
+        "reduction_pct": reduction,
+        "paper": PAPER_TABLE3,
+    }
+    lines = [
+        f"| Table 3: peak tracking error (mean of {len(seeds)} seeds) | simulation | paper |",
+        "|---|---|---|",
+        f"| inverse dynamics (Eq. 25) | {mean_id:.3f} mm | "
+        f"{PAPER_TABLE3['inverse-dynamics']:.2f} mm |",
+        f"| ARSMC | {mean_sm:.3f} mm | {PAPER_TABLE3['arsmc']:.2f} mm |",
+        f"| reduction | {reduction:+.2f} % | {PAPER_TABLE3['reduction_pct']:+.2f} % |",
+        "",
+        "| seed | " + " | ".join(str(s) for s in seeds) + " |",
+        "|---|" + "---|" * len(seeds),
+    ]
+    for controller, values in peaks.items():
+        lines.append(f"| {controller} [mm] | " + " | ".join(f"{v:.3f}" for v in values) + " |")
+    markdown = "\n".join(lines) + "\n"
+    (out / "table3.md").write_text(markdown)
+    write_json(out / "summary.json", summary)
+    print_summary(
+        "table3", {"reduction_pct": reduction, "arsmc_mm": mean_sm, "inverse_dynamics_mm": mean_id}
+    )
+    print(markdown)
+    return summary
