@@ -1,5 +1,7 @@
 """The pacer against a simulated clock: deadlines, skipped periods, real-time factor."""
 
+import itertools
+
 import pytest
 
 from app.pacing import Pacer
@@ -26,7 +28,7 @@ def test_on_time_loop_is_paced_at_the_period():
         pacer.wait()
         starts.append(clock.now)
         clock.now += 0.001  # 1 ms of work per 5 ms tick
-    gaps = [b - a for a, b in zip(starts, starts[1:], strict=False)]
+    gaps = [b - a for a, b in itertools.pairwise(starts)]
     assert gaps == pytest.approx([0.005] * 99)
     stats = pacer.stats()
     assert stats.overruns == 0
