@@ -52,6 +52,7 @@ from robot.sensor import SensorParams, SixAxisSensor
 
 MOTION_CONTROLLERS = ("arsmc", "inverse-dynamics")
 MOTION_BLEND_TIME = 0.2  # [s] a switch of motion controller blends the two leg forces
+GAIN_RAMP_TICKS = 50  # admittance coefficient changes are ramped over 0.25 s
 
 
 class LoopError(ValueError):
@@ -145,6 +146,7 @@ class DockingLoop:
         )
         self.motion = self.config.motion
         self._blend: tuple[str, float] | None = None  # (previous motion, start time)
+        self._adm_ramp = None  # (old params, new params, start tick)
         self.arsmc = ArsmcController(arsmc or ArsmcParams.paper_defaults())
         self.inverse_dynamics = inverse_dynamics or InverseDynamicsParams.paper_defaults()
         self.nominal = NominalModel(self.geometry, cache_tolerance=1e-5)
@@ -197,6 +199,7 @@ class DockingLoop:
         self.admittance_params = replace(self.admittance_params, compliant=scenario.mask)
         self.admittance = AdmittanceController(self.admittance_params, h=self.config.control_dt)
         self._blend = None
+        self._adm_ramp = None
         self.arsmc.reset()
         self.injector.reset()
         self._pending_injections = sorted(scenario.injections, key=lambda i: i.t)
@@ -315,8 +318,34 @@ class DockingLoop:
         new = AdmittanceParams.from_paper_units(
             paper.pop("M_D"), paper.pop("K_Dc"), paper.pop("K_Pc"), **paper
         )
-        self.admittance.retune(new)
+        old = self.admittance_params
         self.admittance_params = new
+        self._adm_ramp = (old, new, self.tick_count)
+
+    def _ramp_admittance(self) -> None:
+        """Move the law's coefficients toward the operator's new ones over GAIN_RAMP_TICKS.
+
+        A step in K_P or M_D is continuous in x_e and its rate, but the fractional law's rate
+        answers it within a tick (like t^0.2) and the motion controller feeds the rate forward:
+        ramping keeps the leg forces free of jumps.
+        """
+        if self._adm_ramp is None:
+            return
+        old, new, start = self._adm_ramp
+        lam = min(1.0, (self.tick_count - start + 1) / GAIN_RAMP_TICKS)
+        if lam >= 1.0:
+            self._adm_ramp = None
+            self.admittance.retune(new)
+            return
+        mix = {
+            name: (1.0 - lam) * np.asarray(getattr(old, name))
+            + lam * np.asarray(getattr(new, name))
+            for name in ("M_D", "K_Dc", "K_Pc", "force_scale")
+        }
+        if old.order == new.order:
+            mix["beta"] = (1.0 - lam) * old.beta + lam * new.beta
+            mix["gamma"] = (1.0 - lam) * old.gamma + lam * new.gamma
+        self.admittance.retune(replace(new, **mix))
 
     def _set_controllers(self, args: dict) -> None:
         motion = args.pop("motion", self.motion)
@@ -399,6 +428,7 @@ class DockingLoop:
             sensed = self.sensing.step(sample.wrench_in_sensor, sample.seq, R_ws)
         except SensorDataError as exc:
             self._fault(f"sensor_{exc.reason}")
+        self._ramp_admittance()
         if sensed is not None and self.hold_pose is None and not self.sensing.taring:
             adm = self.admittance.step(sensed.q_i)
         else:

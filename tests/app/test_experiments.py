@@ -1,0 +1,84 @@
+"""The experiments end to end: files written, and the physics they must show."""
+
+import csv
+import json
+
+import pytest
+
+from app.cli import main
+from app.experiments import docking, tracking
+from app.world import Misalignment
+
+
+def test_tracking_arsmc_beats_the_inverse_dynamics_baseline_by_40_percent():
+    sm, _ = tracking.simulate("arsmc", seed=1, progress=False)
+    idc, _ = tracking.simulate("inverse-dynamics", seed=1, progress=False)
+    assert sm["faults"] == [] and idc["faults"] == []
+    # FVDAC moved the face ~2.5 mm (20 N on 8 N/mm), the error is a fraction of that
+    assert sm["peak_z_offset_mm"] == pytest.approx(2.5, rel=0.25)
+    assert sm["peak_tracking_error_mm"] <= 0.6 * idc["peak_tracking_error_mm"]
+
+
+def test_default_docking_docks_under_the_force_limit(tmp_path):
+    summary = docking.run(tmp_path, progress=False)
+    assert summary["docked"] and not summary["rigid_collision"]
+    assert 5.0 < summary["peak_contact_force_n"] < 100.0  # tens of N, as in the paper
+    assert 12.0 < summary["time_to_dock_s"] < 25.0
+    data = json.loads((tmp_path / "summary.json").read_text())
+    for key in (
+        "docked",
+        "rigid_collision",
+        "peak_contact_force_n",
+        "time_to_dock_s",
+        "sim_time_s",
+        "wall_time_s",
+    ):
+        assert key in data
+    with (tmp_path / "timeseries.csv").open() as fh:
+        header = next(csv.reader(fh))
+    assert header[0] == "t [s]" and "contact X [N]" in header and "alpha X" in header
+    assert (tmp_path / "wrench_pose.png").stat().st_size > 10_000
+    assert (tmp_path / "alpha_damping_x.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "corner",
+    ["3,3,0.5,0.5,0.5", "-3,-3,-0.5,-0.5,-0.5", "3,-3,-0.5,0.5,-0.5", "-3,3,0.5,-0.5,0.5"],
+)
+def test_docking_works_across_the_capture_range(corner):
+    summary, *_ = docking.simulate(misalignment=Misalignment.parse(corner), progress=False)
+    assert summary["docked"], summary
+    assert summary["peak_contact_force_n"] < 200.0
+
+
+def test_compliance_off_pushes_much_harder(tmp_path):
+    on, *_ = docking.simulate(compliance=True, progress=False)
+    off, *_ = docking.simulate(compliance=False, progress=False)
+    assert not off["docked"]
+    assert off["peak_contact_force_n"] > 2.0 * on["peak_contact_force_n"]
+
+
+def test_cli_admittance_step_writes_its_files(tmp_path):
+    code = main(
+        [
+            "experiment",
+            "admittance-step",
+            "--axis",
+            "z",
+            "--wrench",
+            "20",
+            "--order",
+            "fractional",
+            "--damping",
+            "fixed",
+            "--duration",
+            "4",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    assert code == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["final_value"] == pytest.approx(20.0 / 8000.0)
+    assert summary["overshoot_pct"] < 30.0
