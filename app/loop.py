@@ -117,6 +117,7 @@ class TickRecord(NamedTuple):
     sliding: np.ndarray
     inertia_estimate: np.ndarray
     contact_force_max: float
+    pin_lateral_max: float
     pin_depths: np.ndarray
     phase: str
 
@@ -462,6 +463,7 @@ class DockingLoop:
             sliding=self._sliding.copy(),
             inertia_estimate=np.asarray(self.arsmc.state.m_hat).copy(),
             contact_force_max=contact.max_contact_force if contact is not None else 0.0,
+            pin_lateral_max=float(contact.pin_lateral_force.max()) if contact is not None else 0.0,
             pin_depths=contact.insertion_depth if contact is not None else np.zeros(6),
             phase=self.phase.value,
         )

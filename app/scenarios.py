@@ -112,17 +112,18 @@ def docking(
     approach_time: float = 3.0,
     insert_time: float = 15.0,
     approach_stop: float = 0.001,
-    preload: float = 2.0e-3,
+    preload: float = 3.0e-3,
     tail: float = 4.0,
 ) -> Scenario:
     """Process 1 (approach without contact), then Process 2 (insertion) along +Y.
 
     The approach stops ``approach_stop`` [m] before the pin tips reach the movable face; the
     insertion ends ``preload`` [m] past the nominal seating, so the faces are pressed together:
-    with the servo's axial stiffness that is a push of about 25 N, enough for the seating
+    with the servo's soft axial stiffness that is a push of about 55 N, enough for the seating
     contact to overcome the rotational admittance springs (K_P = 8 N*m/deg) that pull the
-    face back toward the planned (misaligned) attitude. With 0.2 mm the faces stay 0.5 mm
-    apart at the rim.
+    face back toward the planned (misaligned) attitude, up to the corners of the capture
+    range (+-3 mm, +-0.5 deg). With 0.2 mm the faces stay 0.5 mm apart at the rim; with 2 mm,
+    0.14 mm at the worst corner (seated means within 0.1 mm).
     """
     start = cell.start_face_pose
     contact_gap = cell.segments.pin_protrusion + approach_stop

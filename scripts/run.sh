@@ -4,4 +4,4 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 STEWART_DOCK_NO_BROWSER=1 bash scripts/setup.sh
 . .venv/bin/activate
-exec stewart-dock demo "$@"
+exec stewart-dock console "$@"

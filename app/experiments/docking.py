@@ -77,6 +77,7 @@ def simulate(
         "docked": first_docked is not None and "rigid_collision" not in phases,
         "rigid_collision": "rigid_collision" in phases,
         "peak_contact_force_n": float(force.max()),
+        "peak_pin_lateral_force_n": float(stack(records, "pin_lateral_max").max()),
         "peak_face_wrench": {
             a: float(np.abs(stack(records, "wrench_contact")[:, i]).max())
             for i, a in enumerate(AXES)

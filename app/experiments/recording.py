@@ -23,7 +23,7 @@ AXES = ("x", "y", "z", "rx", "ry", "rz")
 
 
 class Progress:
-    """A one-line text progress bar on stderr (only when it is a terminal, or forced)."""
+    """A one-line text progress bar on stderr (a line per quarter when not a terminal)."""
 
     def __init__(self, label: str, total: float, stream=None, width: int = 30):
         self.label, self.total, self.width = label, total, width
@@ -32,14 +32,16 @@ class Progress:
 
     def update(self, value: float) -> None:
         frac = min(1.0, value / self.total) if self.total > 0 else 1.0
-        step = int(frac * 50)
+        tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        step = int(frac * (50 if tty else 4))  # a log file gets a line per quarter
         if step == self._last:
             return
         self._last = step
         filled = int(frac * self.width)
         bar = "#" * filled + "-" * (self.width - filled)
-        self.stream.write(f"\r{self.label:<28} [{bar}] {100 * frac:5.1f} %")
-        if frac >= 1.0:
+        lead = "\r" if tty else ""
+        self.stream.write(f"{lead}{self.label:<28} [{bar}] {100 * frac:5.1f} %")
+        if frac >= 1.0 or not tty:
             self.stream.write("\n")
         self.stream.flush()
 

@@ -52,11 +52,15 @@ def test_docking_works_across_the_capture_range(corner):
     assert summary["peak_contact_force_n"] < 200.0
 
 
-def test_compliance_off_pushes_much_harder(tmp_path):
+def test_compliance_off_jams_the_pins(tmp_path):
+    """Following the plan alone, the pins jam in their lead-ins: the lateral pin forces are
+    several times the compliant run's and the segments never seat. (With the paper's ARSMC
+    gains the servo itself is soft, ~80 N/mm, so the jam stays below the 200 N limit.)"""
     on, *_ = docking.simulate(compliance=True, progress=False)
     off, *_ = docking.simulate(compliance=False, progress=False)
-    assert not off["docked"]
-    assert off["peak_contact_force_n"] > 2.0 * on["peak_contact_force_n"]
+    assert on["docked"] and not off["docked"]
+    assert off["peak_pin_lateral_force_n"] > 3.0 * on["peak_pin_lateral_force_n"]
+    assert off["peak_contact_force_n"] > 1.5 * on["peak_contact_force_n"]
 
 
 def test_cli_admittance_step_writes_its_files(tmp_path):
