@@ -27,8 +27,9 @@ stiffness adds up over active points: an untilted tip flat on the face rests on 
 (3 k_pin), a pin pressed on a hole wall on two (2 k_pin).
 
 Cost: while every pin is still in front of the movable face (approach) only the rim is tested
-(~20 us); otherwise ~50 vectorised numpy operations over 6 x 6 + 12 points (~60-100 us on the
-2-core box, see benchmarks/contact.py).
+(~12 us); otherwise ~60 vectorised numpy operations over 6 x 6 + 12 points (~75-90 us on the
+2-core box, see benchmarks/contact.py). The input validation adds ~10 us; a caller that passes
+the plant's own arrays every substep skips it with ``ContactModel.evaluate(..., check=False)``.
 
 Force at a point with penetration pen > 0 and penetration rate pen' (movable-body velocity):
 fn = max(0, k pen + c pen') -- unilateral, damping never pulls -- along the contact normal,
@@ -153,13 +154,8 @@ class ContactResult(NamedTuple):
 _N_VERTEX_KINDS = 4  # pin vertices: tip far, tip near, chamfer-end far, tip lowest
 _N_PIN_POINTS = _N_VERTEX_KINDS + 2  # + hole edges: mouth, chamfer bottom
 _Y = np.array([0.0, 1.0, 0.0])
+_ZERO3 = np.zeros(3)
 _EYE2 = np.concatenate((np.eye(3), np.eye(3)))
-_EPS_I, _EPS_J = np.array([1, 2, 0]), np.array([2, 0, 1])  # torque_i = M_jk - M_kj
-# _SKEW_T @ w = [w]x transposed, so that r @ (_SKEW_T @ w) = w x r for row vectors r
-_SKEW_T = np.zeros((3, 3, 3))
-_SKEW_T[0, 1, 2], _SKEW_T[0, 2, 1] = 1.0, -1.0
-_SKEW_T[1, 0, 2], _SKEW_T[1, 2, 0] = -1.0, 1.0
-_SKEW_T[2, 0, 1], _SKEW_T[2, 1, 0] = 1.0, -1.0
 
 
 @dataclass(frozen=True)
@@ -202,15 +198,28 @@ class ContactModel:
         consts = {
             "n": n,
             "pin_bases": pin_base_centres(g),
-            "pin_idx": np.tile(np.arange(n), _N_PIN_POINTS),
-            "hole_rows": np.tile(holes, (_N_PIN_POINTS, 1)),
-            "axis_template": np.tile(-_Y, (nv + ne, 1)),
-            "holes": holes,
+            # centres on each pin axis, rows [tip; chamfer end; mouth level; chamfer-bottom
+            # level] x pin: levels along the axis (the last two set per call) and hole rows
+            "idx4": np.tile(np.arange(n), 4),
+            "level4": np.concatenate([np.zeros(n), np.full(n, lc), np.zeros(ne)]),
+            "neg_edge_depth": -np.repeat([0.0, ch], n),
+            "holes4": np.tile(holes, (4, 1)),
+            "mask_xz": np.tile([1.0, 0.0, 1.0], (4 * n, 1)),
+            "eps_x": np.array([1e-150, 0.0, 0.0]),
+            # directions: rows [e tip, e chamfer end, tip-edge lowest, u mouth, u bottom]
+            "dir_idx": np.concatenate(
+                [np.arange(n), np.arange(2 * n), np.full(n, 2 * n), 2 * n + 1 + np.arange(ne)]
+            ),
             # hole-edge points: at the hole centre, moved to their depth
             "edge_base": np.tile(holes, (2, 1)) - np.repeat([0.0, ch], n)[:, None] * _Y,
-            "edge_depth": np.repeat([0.0, ch], n),
-            "vertex_level": np.concatenate([np.repeat([0.0, 0.0, lc, 0.0], n), np.zeros(ne)]),
-            "radius": np.repeat([rt, -rt, rp, rt, rm, rh], n),
+            "radius_col": np.repeat([rt, -rt, rp, rt, rm, rh], n)[:, None],
+            # profile frames: pin vertices in their hole's (origin, axis -Y), hole edges in
+            # their pin's (tip centre, pin axis; set per call)
+            "vertex_origin": np.tile(holes, (_N_VERTEX_KINDS, 1)),
+            # axis = vertex_axis + edge_rows * a: -Y for pin vertices, a for hole edges
+            "vertex_axis": np.concatenate([np.tile(-_Y, (nv, 1)), np.zeros((ne, 3))]),
+            "edge_rows": np.concatenate([np.zeros(nv), np.ones(ne)])[:, None],
+            "minus_rim": -np.ones((nf, 1)),
             "off": planes[:, :, 0].copy(),
             "nr": planes[:, :, 1].copy(),
             "nt": planes[:, :, 2].copy(),
@@ -231,15 +240,27 @@ class ContactModel:
             ),
             "k": k,
             "c": c,
+            "slip2": p.slip_velocity**2,
             "protrusion": g.pin_protrusion,
             "tip_radius": rt,
             "mouth_radius": rm,
         }
+        for value in consts.values():
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
         object.__setattr__(self, "_c", consts)
 
-    def evaluate(self, p, R, v, w, p_fixed, R_fixed) -> ContactResult:
-        """Contact wrench and diagnostics; see ``evaluate_contact``."""
-        return evaluate_contact(self, p, R, v, w, p_fixed, R_fixed)
+    def evaluate(self, p, R, v, w, p_fixed, R_fixed, check: bool = True) -> ContactResult:
+        """Contact wrench and diagnostics; see ``evaluate_contact``.
+
+        ``check=False`` skips the input validation (shapes, finiteness, orthonormality) for a
+        caller that passes float arrays it has produced itself, e.g. the plant's face pose
+        and twist every substep: p, v, w, p_fixed (3,) and R, R_fixed rotation matrices
+        (3, 3). Bad input then gives a meaningless result instead of a RobotError.
+        """
+        if check:
+            return evaluate_contact(self, p, R, v, w, p_fixed, R_fixed)
+        return _evaluate(self, p, R, v, w, p_fixed, R_fixed)
 
 
 def _arr(x, shape, name) -> np.ndarray:
@@ -251,15 +272,14 @@ def _arr(x, shape, name) -> np.ndarray:
 
 def _free(n, depth, engaged, gap, params) -> ContactResult:
     """Result with no active contact point."""
-    zero = np.zeros(3)
     return ContactResult(
-        force=zero,
-        torque=zero.copy(),
+        force=np.zeros(3),
+        torque=np.zeros(3),
         insertion_depth=depth,
         engaged=engaged,
         pin_forces=np.zeros((n, 3)),
         pin_lateral_force=np.zeros(n),
-        face_force=zero.copy(),
+        face_force=np.zeros(3),
         max_contact_force=0.0,
         face_gap=gap,
         faces_seated=gap <= params.seat_tolerance,
@@ -291,49 +311,55 @@ def evaluate_contact(model: ContactModel, p, R, v, w, p_fixed, R_fixed) -> Conta
     err = np.abs(np.concatenate((R.T @ R, Rr.T @ Rr)) - _EYE2).max()
     if err > 1e-6:
         raise RobotError("R and R_fixed must be rotation matrices (orthonormal to 1e-6)")
+    return _evaluate(model, p, R, v, w, pf, Rf)
+
+
+def _evaluate(model: ContactModel, p, R, v, w, pf, Rf) -> ContactResult:
+    """:func:`evaluate_contact` for checked float arrays (no validation)."""
     C, cp = model._c, model.params
     n = C["n"]
-    nv, npp = _N_VERTEX_KINDS * n, _N_PIN_POINTS * n
-    a = Rr[:, 1]  # pin axis, tip -> base, in movable coordinates
-    tr = R.T @ (pf - p)  # fixed face origin in movable coordinates
-    tips = C["pin_bases"] @ Rr.T + (tr - C["protrusion"] * a)
+    RT = R.T
+    Rr_t = Rf.T @ R  # rows: fixed axes in movable coordinates
+    a = Rr_t[1]  # pin axis, tip -> base, in movable coordinates
+    a0, a1, a2 = a.tolist()
+    tr = RT @ (pf - p)  # fixed face origin in movable coordinates
+    tips = C["pin_bases"] @ Rr_t + (tr - C["protrusion"] * a)
+    tips_y = tips[:, 1]
 
     # face seating: movable rim points against the fixed face plane (fixed body at y_f > 0)
     y_f = (C["rim"] - tr) @ a
-    lowest = tips[:, 1] - C["tip_radius"] * math.hypot(a[0], a[2])  # lowest point, each pin
+    lowest = tips_y - C["tip_radius"] * math.hypot(a0, a2)  # lowest point, each pin
     if lowest.min() > 0.0 and y_f.max() <= 0.0:  # approach: every pin in front of the face
         return _free(n, np.zeros(n), np.zeros(n, bool), float(-y_f.min()), cp)
 
-    # centres on each pin axis: fixed levels for pin vertices, the edge's depth for hole edges
-    tips_rows = tips[C["pin_idx"]]
-    lvl = C["vertex_level"].copy()
-    lvl[nv:] = (-C["edge_depth"] - tips_rows[nv:, 1]) / a[1]
-    cen = tips_rows + lvl[:, None] * a
-    off = cen - C["hole_rows"]
-    off[:, 1] = 0.0
-    off[:, 0] += 1e-150  # gives a centred pin the direction +X, changes nothing else
-    rho = np.sqrt(np.einsum("ij,ij->i", off, off))
+    # centres on each pin axis, rows [tip; chamfer end; mouth level; chamfer-bottom level]:
+    # fixed levels for pin vertices, the edge's depth for hole edges
+    tips4 = tips.take(C["idx4"], 0)
+    lvl = C["level4"].copy()
+    lvl[2 * n :] = (C["neg_edge_depth"] - tips4[2 * n :, 1]) / a1
+    cen = tips4 + lvl[:, None] * a
+    # radial offset from the hole axis; + 1e-150 X gives a centred pin the direction +X
+    off = (cen - C["holes4"]) * C["mask_xz"] + C["eps_x"]
+    rho = np.sqrt(np.vecdot(off, off))
     u = off / rho[:, None]
     # contact points: pin vertices c + r e (e = u made normal to the pin axis), hole edges
-    ua = u @ a
-    ua[nv:] = 0.0  # hole edges stay in the hole's cross-section plane: e = u
-    e = (u - ua[:, None] * a) / np.sqrt(1.0 - ua * ua)[:, None]  # |u - (u.a) a|^2 = 1 - ua^2
+    # at their hole centre + r u
+    u_v = u[: 2 * n]
+    ua = u_v @ a
+    e_v = (u_v - ua[:, None] * a) / np.sqrt(1.0 - ua * ua)[:, None]  # |u - (u.a) a|^2 = 1 - ua^2
     # the tip edge's lowest point (toward the movable face) lies along -(Y normal to a)
-    down = a[1] * a - _Y
+    down = a1 * a - _Y
     sin_tilt = math.sqrt(float(down @ down))
-    e[3 * n : nv] = down / sin_tilt if sin_tilt > 1e-12 else 0.0
-    base = cen
-    base[nv:] = C["edge_base"]
-    pts = base + C["radius"][:, None] * e
+    down = down / sin_tilt if sin_tilt > 1e-12 else _ZERO3
+    dirs = np.concatenate((e_v, down[None, :], u[2 * n :])).take(C["dir_idx"], 0)
+    base = np.concatenate((tips, tips, cen[n : 2 * n], tips, C["edge_base"]))
+    pts = base + C["radius_col"] * dirs
     # profile coordinates: vertices in the hole's (radial, depth), edges in the pin's (q, s)
-    axis = C["axis_template"].copy()
-    axis[nv:] = a
-    origin = C["hole_rows"].copy()
-    origin[nv:] = tips_rows[nv:]
-    rel = pts - origin
-    t = np.einsum("ij,ij->i", rel, axis)
+    axis = C["vertex_axis"] + C["edge_rows"] * a
+    rel = pts - np.concatenate((C["vertex_origin"], tips, tips))
+    t = np.vecdot(rel, axis)
     radial = rel - t[:, None] * axis
-    r = np.sqrt(np.einsum("ij,ij->i", radial, radial))
+    r = np.sqrt(np.vecdot(radial, radial))
     rhat = radial / np.maximum(r, 1e-12)[:, None]
     gk = C["off"] - r[:, None] * C["nr"] - t[:, None] * C["nt"]
     flat = C["row3"] + gk.argmin(axis=1)
@@ -341,46 +367,45 @@ def evaluate_contact(model: ContactModel, p, R, v, w, p_fixed, R_fixed) -> Conta
     nd_pin = C["snr_flat"].take(flat)[:, None] * rhat + C["snt_flat"].take(flat)[:, None] * axis
 
     # diagnostics that need no forces
-    depth = np.maximum(-tips[:, 1], 0.0)
+    depth = np.maximum(-tips_y, 0.0)
     engaged = (depth > 0.0) & (rho[:n] < C["mouth_radius"])
     gap = float(-y_f.min())
-    seated = gap <= cp.seat_tolerance
     pen = np.concatenate((pen_pin, y_f))
-    touching = pen > 0.0
-    if not touching.any():
+    if not pen.max() > 0.0:
         return _free(n, depth, engaged, gap, cp)
 
     # common force law
+    touching = pen > 0.0
     pts = np.concatenate((pts, C["rim"]))
-    nd = np.empty_like(pts)
-    nd[:npp] = nd_pin
-    nd[npp:] = -a
+    nd = np.concatenate((nd_pin, C["minus_rim"] * a))
     pen = np.maximum(pen, 0.0)
-    vel = R.T @ v + pts @ (_SKEW_T @ (R.T @ w))  # v + w x r, movable coordinates
-    vn = np.einsum("ij,ij->i", vel, nd)
+    wx, wy, wz = (RT @ w).tolist()
+    w_cross_t = np.array([[0.0, wz, -wy], [-wz, 0.0, wx], [wy, -wx, 0.0]])  # r @ it = w x r
+    vel = RT @ v + pts @ w_cross_t  # v + w x r, movable coordinates
+    vn = np.vecdot(vel, nd)
     kp = C["k"] * pen
     fn = np.maximum(kp - C["c"] * vn, 0.0) * touching  # unilateral: damping never pulls
     vt = vel - vn[:, None] * nd
-    mu_over_slip = cp.friction / np.sqrt(np.einsum("ij,ij->i", vt, vt) + cp.slip_velocity**2)
+    mu_over_slip = cp.friction / np.sqrt(np.vecdot(vt, vt) + C["slip2"])
     f = fn[:, None] * nd - (mu_over_slip * fn)[:, None] * vt
 
     # resultants: rows [pin 0..n-1, face, total] by one summation matrix, then the torque
-    M = pts.T @ f  # M_jk = sum r_j f_k; torque_i = eps_ijk M_jk
-    A = M - M.T
-    out = np.concatenate((C["sum_rows"] @ f, A[_EPS_I, _EPS_J][None, :]))
-    mag2 = np.einsum("ij,ij->i", out[: n + 1], out[: n + 1])
-    world = out @ R.T
-    return ContactResult(
-        force=world[n + 1],
-        torque=world[n + 2],
-        insertion_depth=depth,
-        engaged=engaged,
-        pin_forces=world[:n],
-        pin_lateral_force=np.hypot(out[:n, 0], out[:n, 2]),  # across the hole axis (movable Y)
-        face_force=world[n],
-        max_contact_force=math.sqrt(float(mag2.max())),
-        face_gap=gap,
-        faces_seated=seated,
-        in_contact=True,
-        elastic_energy=0.5 * float(kp @ pen),
+    (_, m01, m02), (m10, _, m12), (m20, m21, _) = (pts.T @ f).tolist()  # M_jk = sum r_j f_k
+    torque = np.array([[m12 - m21, m20 - m02, m01 - m10]])  # torque_i = eps_ijk M_jk
+    out = np.concatenate((C["sum_rows"] @ f, torque))
+    head = out[: n + 1]
+    world = out @ RT
+    return ContactResult(  # positional (faster): force, torque, insertion_depth, engaged, ...
+        world[n + 1],
+        world[n + 2],
+        depth,
+        engaged,
+        world[:n],
+        np.hypot(out[:n, 0], out[:n, 2]),  # pin_lateral_force: across the hole axis (movable Y)
+        world[n],
+        math.sqrt(float(np.vecdot(head, head).max())),  # max_contact_force
+        gap,
+        gap <= cp.seat_tolerance,
+        True,
+        0.5 * float(kp @ pen),  # elastic_energy
     )

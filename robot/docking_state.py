@@ -85,11 +85,12 @@ def next_phase(phase: DockingPhase, diagnostics, params: DockingParams) -> Docki
         raise RobotError("max_contact_force must be finite")
     if phase is DockingPhase.RIGID_COLLISION or force > params.force_limit:
         return DockingPhase.RIGID_COLLISION
-    depth = np.asarray(diagnostics.insertion_depth, dtype=float)
     engaged = np.asarray(diagnostics.engaged, dtype=bool)
-    full = depth >= params.full_depth - params.depth_tolerance
-    if bool(diagnostics.faces_seated) and bool(full.all()) and bool(engaged.all()):
-        return DockingPhase.DOCKED
+    if bool(diagnostics.faces_seated):
+        depth = np.asarray(diagnostics.insertion_depth, dtype=float)
+        full = depth >= params.full_depth - params.depth_tolerance
+        if bool(full.all()) and bool(engaged.all()):
+            return DockingPhase.DOCKED
     if bool(engaged.any()):
         return DockingPhase.INSERTING
     if force > params.contact_force_threshold:

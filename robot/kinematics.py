@@ -12,9 +12,13 @@ platform joint points relative to the platform origin (world axes), the leg rate
     l_dot = J [v; w],   row i of J = [n_i^T, (r_i x n_i)^T],
     l_ddot = J [a; w_dot] + J_dot [v; w].
 
-Everything here is vectorised numpy sized for the 5 ms control loop (5-30 us per call here,
-see benchmarks/kinematics.py). Inputs are checked for shape only: non-finite poses give
-non-finite results, so gate commanded poses with :func:`robot.reachability.check_pose`.
+Everything here is vectorised numpy sized for the 5 ms control loop (1-15 us per call here,
+see benchmarks/kinematics.py). The leg vectors of the last pose asked for are kept (keyed by the
+bytes of p and R), so the IK, Jacobian, its rate and the reachability check of one reference
+pose share them; results handed out are the caller's own arrays. Inputs are checked for shape
+only: non-finite poses give non-finite results, so gate commanded poses with
+:func:`robot.reachability.check_pose`. 3-vector cross products: :func:`cross3` (np.cross costs
+~15 us per call here).
 """
 
 from __future__ import annotations
@@ -98,32 +102,94 @@ def _legs(geometry: StewartGeometry, p, R):
     return _legs_checked(_constants(geometry), _vec(p, "p"), _rot(R))
 
 
-def _legs_checked(c: _Constants, p: np.ndarray, R: np.ndarray):
-    """:func:`_legs` for float arrays of checked shape."""
+class _PoseLegs:
+    """The leg arrays of one pose (read-only), and their moment arms r x n once needed."""
+
+    __slots__ = ("consts", "key_R", "key_p", "legs", "rxn")
+
+    def __init__(self, consts, key_p, key_R, legs):
+        self.consts, self.key_p, self.key_R, self.legs = consts, key_p, key_R, legs
+        self.rxn = None
+
+
+# The last pose evaluated: one control tick asks for the same reference pose several times (IK
+# and Jacobian, its rate, two reachability checks). Keyed by the bytes of p and R; replaced
+# whole (thread-safe under the GIL), its arrays are read-only.
+_LAST = _PoseLegs(None, b"", b"", None)
+
+
+def _pose_legs(c: _Constants, p: np.ndarray, R: np.ndarray) -> _PoseLegs:
+    """The (cached) :class:`_PoseLegs` of float arrays p (3,), R (3, 3)."""
+    global _LAST
+    key_p, key_R = p.tobytes(), R.tobytes()
+    entry = _LAST
+    if entry.consts is c and entry.key_p == key_p and entry.key_R == key_R:
+        return entry
     r = (R @ c.platform_t).T
     s = r + (p - c.base)
     lengths = np.sqrt((s * s) @ _ONES3)
-    return r, s, lengths, s / lengths[:, None]
+    n = s / lengths[:, None]
+    for a in (r, s, lengths, n):
+        a.flags.writeable = False
+    entry = _LAST = _PoseLegs(c, key_p, key_R, (r, s, lengths, n))
+    return entry
+
+
+def _legs_checked(c: _Constants, p: np.ndarray, R: np.ndarray):
+    """:func:`_legs` for float arrays of checked shape (read-only arrays, cached per pose)."""
+    return _pose_legs(c, p, R).legs
+
+
+def _moment_arms(entry: _PoseLegs) -> np.ndarray:
+    """r_i x n_i, (6, 3) (read-only), of a cached pose."""
+    rxn = entry.rxn
+    if rxn is None:
+        r, _, _, n = entry.legs
+        rxn = entry.rxn = _cross_rows(r, n)
+        rxn.flags.writeable = False
+    return rxn
+
+
+def _cross_matrix(w) -> np.ndarray:
+    """W (3, 3) with r @ W = w x r for row vectors r (``w`` a float 3-vector)."""
+    x, y, z = w.tolist()
+    return np.array([[0.0, z, -y], [-z, 0.0, x], [y, -x, 0.0]])
+
+
+def cross3(a, b) -> np.ndarray:
+    """a x b of two 3-vectors, shape (3,) (np.cross costs ~15 us per call here, this ~1 us)."""
+    a0, a1, a2 = _vec(a, "a").tolist()
+    b0, b1, b2 = _vec(b, "b").tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 # -- rotations ---------------------------------------------------------------------------------
 def skew(w) -> np.ndarray:
     """The matrix [w]x with [w]x u = w x u, shape (3, 3)."""
-    x, y, z = _vec(w, "w")
+    x, y, z = _vec(w, "w").tolist()
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def so3_exp(w) -> np.ndarray:
     """Rotation matrix expm([w]x) of the rotation vector ``w`` [rad] (Rodrigues)."""
-    w = _vec(w, "w")
-    theta2 = float(w @ w)
+    x, y, z = _vec(w, "w").tolist()
+    xx, yy, zz = x * x, y * y, z * z
+    theta2 = xx + yy + zz
     if theta2 < 1e-16:  # second-order series, exact to round-off for |w| < 1e-8
         a, b = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0
     else:
         theta = math.sqrt(theta2)
         a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / theta2
-    K = skew(w)
-    return np.eye(3) + a * K + b * (K @ K)
+    # I + a K + b K^2 with K = [w]x, K^2 = w w^T - |w|^2 I
+    bxy, bxz, byz = b * x * y, b * x * z, b * y * z
+    ax, ay, az = a * x, a * y, a * z
+    return np.array(
+        [
+            [1.0 - b * (yy + zz), bxy - az, bxz + ay],
+            [bxy + az, 1.0 - b * (xx + zz), byz - ax],
+            [bxz - ay, byz + ax, 1.0 - b * (xx + yy)],
+        ]
+    )
 
 
 def pose_to_matrix(pose6) -> tuple[np.ndarray, np.ndarray]:
@@ -131,8 +197,9 @@ def pose_to_matrix(pose6) -> tuple[np.ndarray, np.ndarray]:
     pose6 = np.asarray(pose6, dtype=float)
     if pose6.shape != (6,):
         raise RobotError(f"pose6 must have shape (6,), got {pose6.shape}")
-    ca, cb, cc = np.cos(pose6[3:])
-    sa, sb, sc = np.sin(pose6[3:])
+    a, b, c = pose6[3:].tolist()
+    ca, cb, cc = math.cos(a), math.cos(b), math.cos(c)
+    sa, sb, sc = math.sin(a), math.sin(b), math.sin(c)
     R = np.array(
         [
             [cc * cb, cc * sb * sa - sc * ca, cc * sb * ca + sc * sa],
@@ -145,16 +212,17 @@ def pose_to_matrix(pose6) -> tuple[np.ndarray, np.ndarray]:
 
 def matrix_to_pose(p, R) -> np.ndarray:
     """(p, R) -> [x, y, z, rx, ry, rz] [m, rad], with ry in [-pi/2, pi/2]."""
-    p, R = _vec(p, "p"), _rot(R)
-    rx = math.atan2(R[2, 1], R[2, 2])
-    ry = math.atan2(-R[2, 0], math.hypot(R[2, 1], R[2, 2]))
-    rz = math.atan2(R[1, 0], R[0, 0])
-    return np.array([p[0], p[1], p[2], rx, ry, rz])
+    x, y, z = _vec(p, "p").tolist()
+    (r00, _, _), (r10, _, _), (r20, r21, r22) = _rot(R).tolist()
+    rx = math.atan2(r21, r22)
+    ry = math.atan2(-r20, math.hypot(r21, r22))
+    rz = math.atan2(r10, r00)
+    return np.array([x, y, z, rx, ry, rz])
 
 
 def rpy_rate_matrix(rpy) -> np.ndarray:
     """E(rpy), shape (3, 3): world angular velocity w = E d/dt[rx, ry, rz] for R = Rz Ry Rx."""
-    _, b, c = _vec(rpy, "rpy")
+    _, b, c = _vec(rpy, "rpy").tolist()
     cb, sb, cc, sc = math.cos(b), math.sin(b), math.cos(c), math.sin(c)
     return np.array([[cb * cc, -sc, 0.0], [cb * sc, cc, 0.0], [-sb, 0.0, 1.0]])
 
@@ -162,12 +230,12 @@ def rpy_rate_matrix(rpy) -> np.ndarray:
 # -- inverse kinematics and its derivatives ----------------------------------------------------
 def leg_vectors(geometry: StewartGeometry, p, R) -> np.ndarray:
     """Vectors from each base joint to its platform joint, world frame, shape (6, 3) [m]."""
-    return _legs(geometry, p, R)[1]
+    return _legs(geometry, p, R)[1].copy()
 
 
 def inverse_kinematics(geometry: StewartGeometry, p, R) -> np.ndarray:
     """Leg lengths [m], shape (6,), for the platform pose (p, R). Closed form, no limits."""
-    return _legs(geometry, p, R)[2]
+    return _legs(geometry, p, R)[2].copy()
 
 
 def _jacobian(r: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -179,14 +247,15 @@ def jacobian(geometry: StewartGeometry, p, R) -> np.ndarray:
 
     Row i is [n_i^T, ((R b_i) x n_i)^T]; columns 3..5 carry metres (leg m/s per rad/s).
     """
-    r, _, _, n = _legs(geometry, p, R)
-    return _jacobian(r, n)
+    entry = _pose_legs(_constants(geometry), _vec(p, "p"), _rot(R))
+    return np.concatenate((entry.legs[3], _moment_arms(entry)), axis=1)
 
 
 def inverse_kinematics_with_jacobian(geometry: StewartGeometry, p, R):
     """(leg lengths [m] (6,), J (6, 6)) in one pass; see :func:`jacobian`."""
-    r, _, lengths, n = _legs(geometry, p, R)
-    return lengths, _jacobian(r, n)
+    entry = _pose_legs(_constants(geometry), _vec(p, "p"), _rot(R))
+    _, _, lengths, n = entry.legs
+    return lengths.copy(), np.concatenate((n, _moment_arms(entry)), axis=1)
 
 
 def jacobian_dot(geometry: StewartGeometry, p, R, v, w) -> np.ndarray:
@@ -197,10 +266,12 @@ def jacobian_dot(geometry: StewartGeometry, p, R, v, w) -> np.ndarray:
     """
     r, _, lengths, n = _legs(geometry, p, R)
     v, w = _vec(v, "v"), _vec(w, "w")
-    r_dot = _cross_rows(w[None, :], r)
+    r_dot = r @ _cross_matrix(w)  # w x r_i
     s_dot = r_dot + v
-    n_dot = (s_dot - n * (n * s_dot).sum(axis=1)[:, None]) / lengths[:, None]
-    return np.concatenate((n_dot, _cross_rows(r_dot, n) + _cross_rows(r, n_dot)), axis=1)
+    n_dot = (s_dot - n * np.vecdot(n, s_dot)[:, None]) / lengths[:, None]
+    # r' x n + r x n' through one sum of outer products (see _cross_rows)
+    outer = r_dot[:, :, None] * n[:, None, :] + r[:, :, None] * n_dot[:, None, :]
+    return np.concatenate((n_dot, outer.reshape(-1, 9) @ _EPS9), axis=1)
 
 
 def leg_rates(geometry: StewartGeometry, p, R, v, w) -> np.ndarray:
@@ -256,11 +327,12 @@ def singularity_measure(geometry: StewartGeometry, p, R) -> float:
     length. It is sigma_min / sigma_max of J_s; compare with ``min_inverse_condition``.
     NaN for a non-finite pose.
     """
-    r, _, _, n = _legs(geometry, p, R)
-    rxn = _cross_rows(r, n)
+    c = _constants(geometry)
+    entry = _pose_legs(c, _vec(p, "p"), _rot(R))
+    rxn = _moment_arms(entry)
     if not math.isfinite(float(rxn.sum())):
         return math.nan
-    return _scaled_inverse_condition(n, rxn, _constants(geometry).char_length)
+    return _scaled_inverse_condition(entry.legs[3], rxn, c.char_length)
 
 
 # -- forward kinematics ------------------------------------------------------------------------

@@ -16,11 +16,11 @@ and no friction (what both controllers are told, DESIGN.md section 5):
   computed exactly as ``-Lambda ldd0 - S^T g`` with ldd0 the leg accelerations of the
   constrained model under zero leg force.
 
-Cost (benchmarks/plant.py, this shared 2-core machine): gravity + inertia together ~55 us per
+Cost (benchmarks/plant.py, this shared 2-core machine): gravity + inertia together ~50 us per
 new pose (IK configuration, one ``constraintDynamics`` pass at rest that fills M, g and the
 loops' Jacobian, an 18 x 18 solve for S); a repeated call at the same pose hits a one-entry
 cache (exact match, or within ``cache_tolerance`` [m, and rotation-matrix entries] if set),
-~3 us; ``bias_leg_forces`` ~90-120 us.
+~3 us; ``bias_leg_forces`` ~85 us.
 """
 
 from __future__ import annotations
@@ -131,11 +131,12 @@ class NominalModel:
         return -dyn.inertia @ ldd0 - dyn.gravity_forces
 
     def _evaluate(self, p: np.ndarray, R: np.ndarray):
-        key = np.concatenate([p, R.reshape(-1)])
+        key = np.concatenate((p, R.reshape(-1)))
         if self._key is not None:
-            if np.array_equal(key, self._key) or (
-                self.cache_tolerance > 0.0 and np.abs(key - self._key).max() <= self.cache_tolerance
-            ):
+            if self.cache_tolerance > 0.0:  # an exact match is within the tolerance too
+                if np.abs(key - self._key).max() <= self.cache_tolerance:
+                    return self._cached
+            elif np.array_equal(key, self._key):
                 return self._cached
         _check_pose(p, R)
         c = self._chain

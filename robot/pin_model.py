@@ -37,6 +37,15 @@ def _load_tree(geometry: StewartGeometry) -> pin.Model:
     return pin.buildModelFromXML(build_urdf(geometry))
 
 
+def _index(idx: np.ndarray):
+    """A basic slice for an arithmetic index array (views and fast assignment), else idx."""
+    if len(idx) > 1:
+        step = int(idx[1] - idx[0])
+        if step > 0 and np.array_equal(idx, np.arange(idx[0], idx[-1] + 1, step)):
+            return slice(int(idx[0]), int(idx[-1]) + 1, step)
+    return idx
+
+
 def _payload_inertia(payload: PayloadSpec, sensor_in_platform: np.ndarray) -> pin.Inertia:
     """Spatial inertia of ``payload`` expressed in the platform joint frame."""
     com = sensor_in_platform + np.asarray(payload.com_in_sensor)
@@ -113,10 +122,19 @@ class ChainModel:
             model.frames[model.getFrameId(f"leg{i}_rod")].placement for i in range(N_LEGS)
         )
         self._platform_points_t = np.ascontiguousarray(self.platform_points.T)
-        self._leg_rotations_t = np.ascontiguousarray(self.leg_rotations.transpose(0, 2, 1))
+        # leg axes: _leg_axes[k, i] = column k of leg i's base rotation, so that
+        # vecdot(_leg_axes, d) = (R_leg_i^T d_i)_k for the (6, 3) leg vectors d
+        self._leg_axes = np.ascontiguousarray(self.leg_rotations.transpose(2, 0, 1))
         self._platform_placement = model.jointPlacements[jp]
         self._platform_placement_inv = self._platform_placement.inverse()
         self._passive_v = np.setdiff1d(np.arange(model.nv), self.idx.prismatic_v)
+        self._n_passive = len(self._passive_v)
+        self._passive_first = np.concatenate((self._passive_v, self.idx.prismatic_v))
+        self._u1_q, self._u2_q = _index(self.idx.u1_v), _index(self.idx.u2_v)
+        self._prismatic_q = _index(self.idx.prismatic_q)
+        basis = np.zeros((model.nv, N_LEGS))
+        basis[self.idx.prismatic_v] = np.eye(N_LEGS)
+        self._basis_template = basis
         self.data = model.createData()
         self.cms, self.cds = self._constraints(*baumgarte)
         pin.initConstraintDynamics(model, self.data, self.cms, self.cds)
@@ -160,12 +178,12 @@ class ChainModel:
         p = np.asarray(p, dtype=float)
         R = np.asarray(R, dtype=float)
         d = (R @ self._platform_points_t).T + (p - self.base_points)
-        x, y, z = (self._leg_rotations_t @ d[:, :, None])[:, :, 0].T  # R_leg^T d
+        x, y, z = np.vecdot(self._leg_axes, d)  # R_leg^T d
         h = np.hypot(y, z)
         q = np.empty(self.model.nq)
-        q[self.idx.u1_v] = np.arctan2(-y, z)  # revolute joints: q index == v index
-        q[self.idx.u2_v] = np.arctan2(x, h)
-        q[self.idx.prismatic_q] = np.hypot(x, h) - self.l0
+        q[self._u1_q] = np.arctan2(-y, z)  # revolute joints: q index == v index
+        q[self._u2_q] = np.arctan2(x, h)
+        q[self._prismatic_q] = np.hypot(x, h) - self.l0
         f = self.idx.ff_q
         q[f : f + 7] = pin.SE3ToXYZQUAT(self._platform_placement_inv * pin.SE3(R, p))
         return q
@@ -187,11 +205,12 @@ class ChainModel:
 
     def basis_from_jacobian(self, jc: np.ndarray) -> np.ndarray:
         """S (24, 6) from the loops' Jacobian Jc (18, 24); see :meth:`leg_space_basis`."""
-        S = np.zeros((self.model.nv, N_LEGS))
-        S[self.idx.prismatic_v] = np.eye(N_LEGS)
-        _, _, x, info = _dgesv(jc[:, self._passive_v], jc[:, self.idx.prismatic_v])
+        cols = jc.take(self._passive_first, axis=1)  # passive columns, then prismatic
+        k = self._n_passive
+        _, _, x, info = _dgesv(cols[:, :k], cols[:, k:])
         if info != 0:
             raise RobotError("singular closed-chain configuration: passive joints undetermined")
+        S = self._basis_template.copy()
         S[self._passive_v] = -x
         return S
 
@@ -226,11 +245,11 @@ class ChainModel:
         closed = self.configuration(p, R)
         f = self.idx.ff_q
         closed[f : f + 7] = q[f : f + 7]  # keep the free-flyer bit for bit
-        a1, a2 = q[self.idx.u1_v], q[self.idx.u2_v]
+        a1, a2 = q[self._u1_q], q[self._u2_q]
         c2 = np.cos(a2)
         # leg direction in its base frame: Rx(a1) Ry(a2) e_z
         local = np.array([np.sin(a2), -np.sin(a1) * c2, np.cos(a1) * c2]).T[:, :, None]
-        lengths = self.l0 + q[self.idx.prismatic_q]
+        lengths = self.l0 + q[self._prismatic_q]
         tips = lengths[:, None] * (self.leg_rotations @ local)[:, :, 0] + self.base_points
         diff = tips - (R @ self._platform_points_t).T - p
         return closed, float(np.sqrt((diff * diff).sum(axis=1).max()))

@@ -26,8 +26,12 @@ platform pose (:meth:`robot.pin_model.ChainModel.close_loops`, ~25 us, i.e. ~2.5
 Above ``max_constraint_residual`` the plant returns to the last state that passed the check
 (at most ``check_every`` steps old) and raises :class:`PlantDivergedError`.
 
-Measured (benchmarks/plant.py): ~30 us per step; 60 s of leg-PD motion at ~27 simulated s per
-wall s with a loop residual ~6e-8 m.
+Poses and twists (:meth:`StewartPlant.platform_pose`, ``face_pose``, ``face_twist``, ...) are
+computed once per state and returned as read-only arrays; the step reuses the pose for the
+external wrench and :meth:`StewartPlant.load_motion` that of the state the step started from.
+
+Measured (benchmarks/plant.py): ~30 us per step (~12-15 us of it in ``constraintDynamics``);
+60 s of leg-PD motion at ~27 simulated s per wall s with a loop residual ~6e-8 m.
 """
 
 from __future__ import annotations
@@ -49,7 +53,7 @@ from robot.reachability import require_reachable
 
 def _frozen(a) -> np.ndarray:
     a = np.array(a, dtype=a.dtype if isinstance(a, np.ndarray) else float)
-    a.flags.writeable = False
+    a.setflags(write=False)
     return a
 
 
@@ -62,10 +66,26 @@ def _as_slice(idx: np.ndarray):
 
 
 def _cross(a, b) -> np.ndarray:
-    """a x b of two 3-vectors (np.cross costs ~40 us per call here)."""
-    a0, a1, a2 = a
-    b0, b1, b2 = b
+    """a x b of two 3-vectors (np.cross costs ~15-40 us per call here)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def _readonly(*arrays: np.ndarray) -> None:
+    for a in arrays:
+        a.setflags(write=False)
+
+
+class _StateFrames:
+    """World-axes pose and twist of the platform and end face for one (immutable) state,
+    computed on first use; read-only arrays, shared by every accessor call on that state."""
+
+    __slots__ = ("face", "face_offset", "face_twist", "pose", "state", "twist")
+
+    def __init__(self, state):
+        self.state = state
+        self.pose = self.face = self.face_offset = self.twist = self.face_twist = None
 
 
 def _input(x, n: int, name: str) -> np.ndarray:
@@ -185,6 +205,16 @@ class StewartPlant:
         self._face_in_platform = self.geometry.face_in_platform
         self._sensor_in_platform = self.geometry.sensor_in_platform
         self._com_in_platform = self._sensor_in_platform + np.asarray(self.payload.com_in_sensor)
+        self._load_points = (
+            self._sensor_in_platform.tolist(),
+            self._face_in_platform.tolist(),
+            self._com_in_platform.tolist(),
+        )
+        self._face_list = self._face_in_platform.tolist()
+        self._check_every = self.sim.check_every
+        self._nv = self._chain.model.nv
+        self._frames = _StateFrames(None)
+        self._prev_frames = self._frames
         self._state: PlantSnapshot
         self._checkpoint: PlantSnapshot
         p, R = pose if pose is not None else (self.geometry.home_position, np.eye(3))
@@ -227,8 +257,15 @@ class StewartPlant:
         extends; saturated at the force limit) and the external wrench ``face_wrench_world``
         (6,) [N, N*m] the environment exerts on the movable segment at the end-face centre,
         world axes (default none). Non-finite input raises RobotError, state unchanged."""
-        f_cmd = _input(leg_forces, N_LEGS, "leg_forces")
-        wrench = _ZERO6 if face_wrench_world is None else _input(face_wrench_world, 6, "wrench")
+        f_cmd = np.asarray(leg_forces, dtype=float)
+        wrench = _ZERO6 if face_wrench_world is None else np.asarray(face_wrench_world, float)
+        if (
+            f_cmd.shape != (N_LEGS,)
+            or wrench.shape != (6,)
+            or not math.isfinite(f_cmd.sum() + wrench.sum())  # NaN/inf: the sum is non-finite
+        ):
+            _input(leg_forces, N_LEGS, "leg_forces")  # raises with the reason
+            _input(face_wrench_world, 6, "wrench")
         st = self._state
         c = self._chain
         q, v = st.q, st.v
@@ -240,18 +277,18 @@ class StewartPlant:
             f_stop, contact = self.params.end_stop.forces(stroke, rates, -h, h)
         else:
             f_stop, contact = _ZERO6, _NO_CONTACT
-        tau = np.zeros(c.model.nv)
+        tau = np.zeros(self._nv)
         tau[self._iv] = f_act + f_fric + f_stop
         if wrench is not _ZERO6 and wrench.any():
-            tau[self._ff_v : self._ff_v + 6] = self._platform_local_wrench(q, wrench)
+            f = self._ff_v
+            tau[f : f + 6] = self._platform_local_wrench(q, wrench)
         ddq = pin.constraintDynamics(c.model, c.data, q, v, tau, c.cms, c.cds, self._prox)
         dt = self._dt
         v_new = v + ddq * dt
         q_new = pin.integrate(c.model, q, v_new * dt)
-        if not math.isfinite(float(q_new.sum() + v_new.sum())):
+        if not math.isfinite(q_new.sum() + v_new.sum()):
             raise PlantDivergedError(f"plant state went non-finite at t = {self.time:.4f} s")
-        for a in (q_new, v_new, ddq, f_act, f_fric, f_stop, contact):
-            a.flags.writeable = False
+        _readonly(q_new, v_new, ddq, f_act, f_fric, f_stop, contact)
         new = PlantSnapshot(
             st.step_count + 1,
             q_new,
@@ -266,8 +303,9 @@ class StewartPlant:
             wrench if wrench is _ZERO6 else _frozen(wrench),
             _frozen(c.data.lambda_c),
         )
-        if new.step_count % self.sim.check_every == 0:
+        if new.step_count % self._check_every == 0:
             new = self._check_closure(new)
+        self._prev_frames = self._frames  # the frames of ``st`` if computed (load_motion)
         self._state = new
 
     def _check_closure(self, new: PlantSnapshot) -> PlantSnapshot:
@@ -282,18 +320,25 @@ class StewartPlant:
                 " returned to the last checked state"
             )
         if residual > self.sim.projection_tolerance:
-            q_closed.flags.writeable = False
+            q_closed.setflags(write=False)
             new = dataclasses.replace(new, q=q_closed)
         self._checkpoint = new
         return new
 
-    def _platform_local_wrench(self, q: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+    def _platform_local_wrench(self, q: np.ndarray, wrench: np.ndarray) -> list[float]:
         """World wrench at the end face -> [F; T] in the platform joint frame at its origin."""
-        _, R = self._chain.platform_pose(q)
-        f_local = R.T @ wrench[:3]
-        # T_o = T_face + (p_face - p_o) x F, then rotated into platform axes
-        t_local = R.T @ wrench[3:] + _cross(self._face_in_platform, f_local)
-        return np.concatenate([f_local, t_local])
+        R = self._pose_of(q)[1]
+        # F and T_face in platform axes (rows @ R = R^T row); T_o = T_face + (p_face - p_o) x F
+        (f0, f1, f2), (t0, t1, t2) = (wrench.reshape(2, 3) @ R).tolist()
+        r0, r1, r2 = self._face_list
+        return [
+            f0,
+            f1,
+            f2,
+            t0 + (r1 * f2 - r2 * f1),
+            t1 + (r2 * f0 - r0 * f2),
+            t2 + (r0 * f1 - r1 * f0),
+        ]
 
     # -- accessors (world axes) ----------------------------------------------------------------
     @property
@@ -356,29 +401,68 @@ class StewartPlant:
         s = self._state.q[self._iq]
         return np.maximum(np.abs(s) - self._half_stroke, 0.0)
 
+    # Pose and twist accessors: computed once per state (the state is immutable) and returned
+    # as read-only arrays shared by every call on that state.
+    def _state_frames(self) -> _StateFrames:
+        fr = self._frames
+        st = self._state
+        if fr.state is not st:
+            fr = self._frames = _StateFrames(st)
+        return fr
+
+    def _pose_in(self, fr: _StateFrames) -> tuple[np.ndarray, np.ndarray]:
+        if fr.pose is None:
+            p, R = self._chain.platform_pose(fr.state.q)
+            _readonly(p, R)
+            fr.pose = (p, R)
+        return fr.pose
+
+    def _twist_in(self, fr: _StateFrames) -> tuple[np.ndarray, np.ndarray]:
+        if fr.twist is None:
+            R = self._pose_in(fr)[1]
+            f = self._ff_v
+            v, w = R @ fr.state.v[f : f + 3], R @ fr.state.v[f + 3 : f + 6]
+            _readonly(v, w)
+            fr.twist = (v, w)
+        return fr.twist
+
+    def _face_in(self, fr: _StateFrames) -> tuple[np.ndarray, np.ndarray]:
+        if fr.face is None:
+            p, R = self._pose_in(fr)
+            offset = R @ self._face_in_platform
+            p_face = p + offset
+            _readonly(offset, p_face)
+            fr.face_offset, fr.face = offset, (p_face, R)
+        return fr.face
+
     def platform_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """Platform frame (p [m], R) in the world."""
-        return self._chain.platform_pose(self._state.q)
+        """Platform frame (p [m], R) in the world (read-only arrays)."""
+        return self._pose_in(self._state_frames())
 
     def platform_twist(self) -> tuple[np.ndarray, np.ndarray]:
-        """(velocity of the platform origin [m/s], angular velocity [rad/s]), world axes."""
-        _, R = self.platform_pose()
-        f = self._ff_v
-        return R @ self._state.v[f : f + 3], R @ self._state.v[f + 3 : f + 6]
+        """(velocity of the platform origin [m/s], angular velocity [rad/s]), world axes
+        (read-only arrays)."""
+        return self._twist_in(self._state_frames())
 
     def face_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """End-face centre [m] and its axes (parallel to the platform's) in the world."""
-        p, R = self.platform_pose()
-        return p + R @ self._face_in_platform, R
+        """End-face centre [m] and its axes (parallel to the platform's) in the world
+        (read-only arrays)."""
+        return self._face_in(self._state_frames())
 
     def face_twist(self) -> tuple[np.ndarray, np.ndarray]:
-        """(velocity of the end-face centre [m/s], angular velocity [rad/s]), world axes."""
-        _, R = self.platform_pose()
-        v, w = self.platform_twist()
-        return v + _cross(w, R @ self._face_in_platform), w
+        """(velocity of the end-face centre [m/s], angular velocity [rad/s]), world axes
+        (read-only arrays)."""
+        fr = self._state_frames()
+        if fr.face_twist is None:
+            self._face_in(fr)
+            v, w = self._twist_in(fr)
+            v_face = v + _cross(w, fr.face_offset)
+            _readonly(v_face)
+            fr.face_twist = (v_face, w)
+        return fr.face_twist
 
     def sensor_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """Sensor flange origin [m] and axes in the world."""
+        """Sensor flange origin [m] and axes in the world (R read-only)."""
         p, R = self.platform_pose()
         return p + R @ self._sensor_in_platform, R
 
@@ -414,21 +498,38 @@ class StewartPlant:
         """Motion of the load beyond the flange over the last step, for the sensor model."""
         st = self._state
         f = self._ff_v
-        p, R = self._chain.platform_pose(st.prev_q)
-        v_l, w_l = st.prev_v[f : f + 3], st.prev_v[f + 3 : f + 6]
-        a_l, dw_l = st.ddq[f : f + 3], st.ddq[f + 3 : f + 6]
-        r = self._com_in_platform
-        # classical acceleration of a body-fixed point from the spatial (body) acceleration
-        a_com = R @ (a_l + _cross(dw_l, r) + _cross(w_l, v_l + _cross(w_l, r)))
+        p, R = self._pose_of(st.prev_q)
+        vx, vy, vz, wx, wy, wz = st.prev_v[f : f + 6].tolist()
+        ax, ay, az, dx, dy, dz = st.ddq[f : f + 6].tolist()
+        rx, ry, rz = self._com_in_platform.tolist()
+        # classical acceleration of a body-fixed point from the spatial (body) acceleration,
+        # a + dw x r + w x (v + w x r), platform axes
+        ux, uy, uz = vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx)
+        a_body = [
+            ax + (dy * rz - dz * ry) + (wy * uz - wz * uy),
+            ay + (dz * rx - dx * rz) + (wz * ux - wx * uz),
+            az + (dx * ry - dy * rx) + (wx * uy - wy * ux),
+        ]
+        # rows: sensor, face, com offsets, com acceleration, w, dw; rotated into world axes
+        rows = np.array([*self._load_points, a_body, [wx, wy, wz], [dx, dy, dz]]) @ R.T
+        points = rows[:3] + p
         return LoadMotion(
             R_world_sensor=R,
-            sensor_position=p + R @ self._sensor_in_platform,
-            face_position=p + R @ self._face_in_platform,
-            com_position=p + R @ r,
-            com_acceleration=a_com,
-            angular_velocity=R @ w_l,
-            angular_acceleration=R @ dw_l,
+            sensor_position=points[0],
+            face_position=points[1],
+            com_position=points[2],
+            com_acceleration=rows[3],
+            angular_velocity=rows[4],
+            angular_acceleration=rows[5],
             gravity=self._gravity,
             face_wrench_world=st.face_wrench_world,
             payload=self.payload,
         )
+
+    def _pose_of(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Platform pose of the configuration ``q``, from the per-state cache when ``q`` is the
+        configuration of the current or the previous state."""
+        for fr in (self._frames, self._prev_frames):
+            if fr.pose is not None and fr.state.q is q:
+                return fr.pose
+        return self._chain.platform_pose(q)

@@ -14,6 +14,10 @@ least ``min_inverse_condition``. ``margin`` (in [0, 1)) tightens every limit by 
 (1 - margin): stroke usage within +-(1 - margin), joint angles within (1 - margin) * limit,
 1/cond at least ``min_inverse_condition / (1 - margin)``. Limits are compared with 1 nm / 1 nrad
 of slack so a pose computed to round-off exactly at a limit counts as reachable.
+
+Cost: ~15-25 us for a new pose (most of it the 6 x 6 SVD of the conditioning); the
+margin-independent numbers of the last pose are kept, so checking the same pose again (e.g.
+with another margin) costs ~5 us. The result's arrays are read-only.
 """
 
 from __future__ import annotations
@@ -27,8 +31,8 @@ from robot.errors import RobotError, UnreachablePoseError
 from robot.geometry import StewartGeometry
 from robot.kinematics import (
     _constants,
-    _cross_rows,
-    _legs_checked,
+    _moment_arms,
+    _pose_legs,
     _scaled_inverse_condition,
     pose_to_matrix,
 )
@@ -45,7 +49,7 @@ _LIMITS: dict = {}  # (id(geometry), margin) -> (geometry, limits); see robot.ki
 
 @dataclass(frozen=True, eq=False)
 class Reachability:
-    """Result of :func:`check_pose`.
+    """Result of :func:`check_pose` (its arrays are read-only).
 
     Attributes:
         reachable: True when no limit is violated.
@@ -106,14 +110,7 @@ def check_pose(geometry: StewartGeometry, p, R, margin: float = 0.0) -> Reachabi
         raise RobotError(f"need p (3,) and R (3, 3), got {p.shape} and {R.shape}")
     if not math.isfinite(float(p.sum() + R.sum())):  # NaN or +-inf anywhere (one reduction)
         return Reachability(False, ("non-finite pose",), _NAN6, _NAN6, _NAN6, _NAN6, 0.0)
-    c = _constants(geometry)
-    r, _, lengths, n = _legs_checked(c, p, R)
-    usage = (lengths - c.home_lengths) / c.half_stroke
-    worst_usage = np.abs(usage).max()
-    ortho = np.abs(R.T @ R - _I3).max()
-    cosines = np.concatenate((n[:, 2], n @ R[:, 2]))
-    angles = np.arccos(np.minimum(np.maximum(cosines, -1.0), 1.0))
-    ic = _scaled_inverse_condition(n, _cross_rows(r, n), c.char_length)
+    lengths, usage, worst_usage, ortho, angles, ic, c = _pose_measures(geometry, p, R)
     ok = (
         worst_usage <= usage_limit
         and (angles - angle_limits).max() <= 0.0
@@ -126,6 +123,40 @@ def check_pose(geometry: StewartGeometry, p, R, margin: float = 0.0) -> Reachabi
             c, lengths, usage, angles, ic, ortho, keep, usage_limit, angle_limits, min_ic
         )
     return Reachability(ok, reasons, lengths, usage, angles[:6], angles[6:], ic)
+
+
+class _Measures:
+    """The margin-independent numbers of one pose (read-only), see :func:`_pose_measures`."""
+
+    __slots__ = ("entry", "values")
+
+    def __init__(self, entry, values):
+        self.entry, self.values = entry, values
+
+
+_LAST_MEASURES = _Measures(None, None)  # the last pose checked (a tick checks it twice)
+
+
+def _pose_measures(geometry: StewartGeometry, p: np.ndarray, R: np.ndarray):
+    """(lengths, stroke usage, worst |usage|, orthonormality error, joint angles (12,),
+    1/cond, geometry constants) of a finite pose; cached for the last pose."""
+    global _LAST_MEASURES
+    c = _constants(geometry)
+    entry = _pose_legs(c, p, R)
+    last = _LAST_MEASURES
+    if last.entry is entry:
+        return last.values
+    _, _, lengths, n = entry.legs
+    usage = (lengths - c.home_lengths) / c.half_stroke
+    worst_usage = np.abs(usage).max()
+    ortho = np.abs(R.T @ R - _I3).max()
+    cosines = np.concatenate((n[:, 2], n @ R[:, 2]))
+    angles = np.arccos(np.minimum(np.maximum(cosines, -1.0), 1.0))
+    ic = _scaled_inverse_condition(n, _moment_arms(entry), c.char_length)
+    usage.flags.writeable = angles.flags.writeable = False
+    values = (lengths, usage, worst_usage, ortho, angles, ic, c)
+    _LAST_MEASURES = _Measures(entry, values)
+    return values
 
 
 def _reasons(c, lengths, usage, angles, ic, ortho, keep, usage_limit, angle_limits, min_ic):

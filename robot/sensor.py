@@ -100,21 +100,43 @@ def load_wrench_in_sensor(motion) -> np.ndarray:
     wrench and the true payload).
     """
     pay = motion.payload
-    R = motion.R_world_sensor
     m = pay.mass
+    ix, iy, iz = pay.inertia  # principal moments about the centre of mass, sensor axes
     o = motion.sensor_position
-    f_c, t_c = motion.face_wrench_world[:3], motion.face_wrench_world[3:]
-    w = motion.angular_velocity
-    inertia = R @ pay.inertia_matrix @ R.T
-    weight_minus_inertial = m * (motion.gravity - motion.com_acceleration)
-    force = weight_minus_inertial + f_c
-    torque = (
-        np.cross(motion.com_position - o, weight_minus_inertial)
-        + t_c
-        + np.cross(motion.face_position - o, f_c)
-        - (inertia @ motion.angular_acceleration + np.cross(w, inertia @ w))
+    # everything in sensor axes: rows @ R = R^T row
+    (
+        (gx, gy, gz),
+        (cx, cy, cz),
+        (fx, fy, fz),
+        (Fx, Fy, Fz),
+        (Tx, Ty, Tz),
+        (wx, wy, wz),
+        (dx, dy, dz),
+    ) = (
+        np.concatenate(
+            (
+                motion.gravity - motion.com_acceleration,
+                motion.com_position - o,
+                motion.face_position - o,
+                motion.face_wrench_world,
+                motion.angular_velocity,
+                motion.angular_acceleration,
+            )
+        ).reshape(7, 3)
+        @ motion.R_world_sensor
+    ).tolist()
+    gx, gy, gz = m * gx, m * gy, m * gz  # weight minus inertial force m (g - a_c)
+    hx, hy, hz = ix * wx, iy * wy, iz * wz  # angular momentum I w about the centre of mass
+    return np.array(
+        [
+            gx + Fx,
+            gy + Fy,
+            gz + Fz,
+            (cy * gz - cz * gy) + Tx + (fy * Fz - fz * Fy) - (ix * dx + (wy * hz - wz * hy)),
+            (cz * gx - cx * gz) + Ty + (fz * Fx - fx * Fz) - (iy * dy + (wz * hx - wx * hz)),
+            (cx * gy - cy * gx) + Tz + (fx * Fy - fy * Fx) - (iz * dz + (wx * hy - wy * hx)),
+        ]
     )
-    return np.concatenate([R.T @ force, R.T @ torque])
 
 
 class SixAxisSensor:
@@ -133,6 +155,7 @@ class SixAxisSensor:
         self._bias = np.asarray(self.params.bias)
         self._std = np.asarray(self.params.noise_std)
         self._range = np.asarray(self.params.measuring_range)
+        self._neg_range = -self._range
         self._last_index: int | None = None
         self._last: SensorSample | None = None
         self._seq = 0
@@ -155,11 +178,11 @@ class SixAxisSensor:
     def _sample(self, true_wrench_in_sensor, time: float) -> SensorSample:
         """Turn a true wrench (6,) into a new sample at ``time`` [s] (bias, noise, saturation)."""
         wrench = np.asarray(true_wrench_in_sensor, dtype=float)
-        if wrench.shape != (6,) or not np.all(np.isfinite(wrench)):
+        if wrench.shape != (6,) or not math.isfinite(wrench.sum()):  # NaN/inf: sum non-finite
             raise RobotError(f"true wrench must be 6 finite numbers, got {wrench}")
         raw = wrench + self._bias + self._std * self._rng.standard_normal(6)
         saturated = np.abs(raw) >= self._range
-        reading = np.clip(raw, -self._range, self._range)
+        reading = np.minimum(np.maximum(raw, self._neg_range), self._range)
         reading.flags.writeable = False
         saturated.flags.writeable = False
         sample = SensorSample(self._seq, float(time), reading, saturated)
