@@ -18,6 +18,14 @@ Per tick (sim time exact: ``control_dt`` per tick, ``n_sub`` plant substeps of `
 Faults never crash the loop: bad sensor data, an unreachable reference or a diverging plant
 latch a named fault and the robot holds its measured pose. Sensor data is never replaced by a
 zero wrench (that would read as "no contact").
+
+The safety layer (app/safety.py) sits between the motion controller and ``plant.step``: every
+substep the measured legs and the leg reference are gated before the controller runs, its
+forces after; a violation latches ``gate_*`` / ``leg_*`` and the last-resort leg servo hold
+replaces the controller until a reset. ``note_overruns`` (called by the loop's owner with the
+pacer's skipped periods) latches ``tick_overrun`` after ``overrun_limit`` late ticks in a row.
+A rigid collision holds, then backs off ``backoff_distance`` along -Y (quintic) and holds
+there. Recovery is ``clear_estop`` (refused until the robot is at rest) or ``reset``.
 """
 
 from __future__ import annotations
@@ -32,6 +40,16 @@ import numpy as np
 
 from app.injection import InjectionError, WrenchInjector
 from app.reference import LegReference, leg_reference
+from app.safety import (
+    GateLimits,
+    OverrunWatchdog,
+    SafetyParams,
+    backoff_offset,
+    gate_violation,
+    hold_forces,
+    hold_lengths,
+    state_violation,
+)
 from app.scenarios import Scenario, ScenarioError, make
 from app.world import DockingCell, Misalignment
 from control.admittance import AdmittanceController, AdmittanceParams
@@ -76,6 +94,7 @@ class LoopConfig:
     plant_dt: float = 0.001
     reference_margin: float = 0.02
     collision_limit: float = 200.0
+    safety: SafetyParams = field(default_factory=SafetyParams)
 
     def __post_init__(self) -> None:
         if self.motion not in MOTION_CONTROLLERS:
@@ -157,6 +176,9 @@ class DockingLoop:
         )
         self.fixed_face = self.cell.fixed_face()
         self.injector = WrenchInjector()
+        self.gate_limits = GateLimits.for_geometry(self.geometry, self.config.safety)
+        self.overrun_watchdog = OverrunWatchdog(self.config.safety.overrun_limit)
+        self.last_command: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._commands: deque = deque()
         self._lock = threading.Lock()
         self.run_state = "paused"
@@ -174,7 +196,11 @@ class DockingLoop:
             load_com=g.payload_com_in_sensor,
             r_sensor_to_face=g.face_in_sensor,
             fs_hz=1.0 / self.config.control_dt,
-            frozen_ticks=5 if self.config.sensor_noise else 0,
+            # a noisy sensor never repeats a sample bit for bit: the 3rd identical one in a row
+            # is a fault, 2 ticks after the freeze (issue 6: data faults within 2 ticks)
+            frozen_ticks=3 if self.config.sensor_noise else 0,
+            # a reading at the sensor's range limit is no measurement of the load
+            saturation=SensorParams().measuring_range,
         )
 
     def load_scenario(self, name: str, args: dict | None = None) -> None:
@@ -207,6 +233,9 @@ class DockingLoop:
         self._pending_releases = sorted(scenario.release_at)
         self.phase = DockingPhase.APPROACH
         self.hold_pose: tuple[np.ndarray, np.ndarray] | None = None
+        self._safe_hold: np.ndarray | None = None  # leg lengths of the last-resort servo hold
+        self._backoff: float | None = None  # sim time the rigid-collision back-off started
+        self.overrun_watchdog.reset()
         self.tick_count = 0
         self.faults = []
         self.record: TickRecord | None = None
@@ -263,6 +292,10 @@ class DockingLoop:
             except ScenarioError as exc:
                 raise ValueError(str(exc)) from None
             self.run_state = "paused"
+        elif (
+            kind in ("inject", "drag") and command.get("active", True) and self.run_state == "estop"
+        ):
+            raise ValueError("E-stop latched: no wrench may be injected until it is cleared")
         elif kind == "inject":
             self.injector.apply(
                 command.get("profile"),
@@ -361,13 +394,33 @@ class DockingLoop:
     def estop(self) -> None:
         """Latch the E-stop: hold the measured pose until ``clear_estop``."""
         if self.run_state != "estop":
-            self.hold_pose = self.plant.platform_pose()
+            self.hold_pose = self._backoff_pose() if self._backoff is not None else None
+            self.hold_pose = self.hold_pose or self.plant.platform_pose()
+            self._backoff = None  # stop right here, back-off included
             self.run_state = "estop"
+            self.injector.release(self.t)  # the console's virtual forces ramp to zero
+            self.injector.end_drag(self.t)
             self._add_fault("estop")
+
+    def at_rest(self, speed: float = 5e-3) -> bool:
+        """Whether every leg moves slower than ``speed`` [m/s] and no back-off is running."""
+        if self._backoff is not None and not self._backoff_done():
+            return False
+        v = np.asarray(self.plant.leg_velocities)
+        return bool(np.all(np.isfinite(v)) and np.abs(v).max() < speed)
+
+    def note_overruns(self, missed_periods: int) -> None:
+        """Called by the loop's owner before a tick that skipped ``missed_periods`` periods
+        (app/pacing.py); ``overrun_limit`` late ticks in a row latch 'tick_overrun'."""
+        missed = int(missed_periods) if self.run_state == "running" else 0
+        if self.overrun_watchdog.observe(missed):
+            self._fault("tick_overrun")
 
     def clear_estop(self) -> None:
         """Leave the E-stop paused, resuming from the measured pose at rest."""
         if self.run_state in ("estop", "fault"):
+            if not self.at_rest():
+                raise ValueError("the robot is still moving: clear once it is at rest")
             p, R = self.plant.platform_pose()
             face = matrix_to_pose(p + R @ self.geometry.face_in_platform, R)
             from app.scenarios import hold
@@ -388,9 +441,9 @@ class DockingLoop:
         self._add_fault(name)
         if self.hold_pose is None:
             self.hold_pose = self.plant.platform_pose()
-        if self.run_state == "running" or self._steps_pending:
+        if self.run_state != "estop":  # a fault always holds actively, even from a step
             self.run_state = "fault"
-            self._steps_pending = 0
+        self._steps_pending = 0
 
     # -- the tick ------------------------------------------------------------------------------
     def tick(self) -> bool:
@@ -404,8 +457,37 @@ class DockingLoop:
             return False
         if self._steps_pending:
             self._steps_pending -= 1
-        self._control_period()
+        try:
+            self._control_period()
+        except (RobotError, ControlError) as exc:  # a fault, never a crash
+            self.last_refusal = f"tick: {exc}"
+            self._fault("internal_error")
+            self._safe_period()
         return True
+
+    def _safe_period(self) -> None:
+        """One control period of the last-resort servo hold alone (after an error in the
+        tick): the plant keeps being commanded, never left without a command."""
+        plant, lim = self.plant, self.gate_limits
+        if self._safe_hold is None:
+            self._safe_hold = hold_lengths(lim, plant.leg_lengths)
+        try:
+            dyn = self.nominal.leg_dynamics(*plant.platform_pose())
+            inertia, gravity = dyn.inertia, dyn.gravity_forces
+        except (RobotError, ControlError):
+            inertia, gravity = None, None
+        t0 = self.t
+        for k in range(self.config.n_sub):
+            x, x_dot = plant.leg_lengths, plant.leg_velocities
+            u = hold_forces(lim, self.config.safety, x, x_dot, self._safe_hold, inertia, gravity)
+            self.last_command = (u, self._safe_hold, _ZERO6)
+            self._u = u
+            try:
+                plant.step(u, self.injector.wrench(t0 + k * self.config.plant_dt))
+            except RobotError:
+                self._add_fault("plant_diverged")
+                break
+        self.tick_count += 1
 
     def _scheduled(self, t: float) -> None:
         while self._pending_injections and self._pending_injections[0].t <= t + 1e-12:
@@ -438,8 +520,10 @@ class DockingLoop:
         ref = self._reference(plan, adm)
         dyn = self.nominal.leg_dynamics(ref.p, ref.R)
         contact_wrench, contact = self._substeps(ref, dyn, t)
-        if self.phase is DockingPhase.RIGID_COLLISION:
-            self._fault("rigid_collision")
+        if self.phase is DockingPhase.RIGID_COLLISION and "rigid_collision" not in self.faults:
+            self._fault("rigid_collision")  # holds the measured pose, then backs off along -Y
+            if self.run_state != "estop":
+                self._backoff = self.t + self.config.control_dt
         self.tick_count += 1
         face_p, face_R = plant.face_pose()
         check = check_pose(g, ref.p, ref.R)
@@ -468,6 +552,34 @@ class DockingLoop:
             phase=self.phase.value,
         )
 
+    def _backoff_done(self) -> bool:
+        return self.t - self._backoff >= self.config.safety.backoff_time
+
+    def _backoff_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The hold pose moved along -Y by the back-off reached now."""
+        p, R = self.hold_pose
+        sp = self.config.safety
+        d, _, _ = backoff_offset(self.t - self._backoff, sp.backoff_distance, sp.backoff_time)
+        return p - np.array([0.0, d, 0.0]), R
+
+    def _backoff_reference(self, face: np.ndarray) -> LegReference:
+        """Retreat along the docking axis (-Y), quintic rest to rest, then hold there."""
+        g, sp = self.geometry, self.config.safety
+        d, v, a = backoff_offset(self.t - self._backoff, sp.backoff_distance, sp.backoff_time)
+        y = np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+        ref = leg_reference(g, face - d * y, -v * y, -a * y, _ZERO6, _ZERO6, _ZERO6)
+        if not check_pose(g, ref.p, ref.R, margin=self.config.reference_margin).reachable:
+            self.hold_pose = self.plant.platform_pose()  # stop backing off, hold here
+            self._backoff = None
+            self._add_fault("backoff_unreachable")
+            p, R = self.hold_pose
+            here = matrix_to_pose(p + R @ g.face_in_platform, R)
+            return leg_reference(g, here, _ZERO6, _ZERO6, _ZERO6, _ZERO6, _ZERO6)
+        if self._backoff_done():  # arrived: hold the end of the retreat
+            self.hold_pose = (ref.p, ref.R)
+            self._backoff = None
+        return ref
+
     def _last_x_e(self) -> np.ndarray:
         return self.record.x_e if self.record is not None else _ZERO6
 
@@ -476,6 +588,8 @@ class DockingLoop:
         if self.hold_pose is not None:
             p, R = self.hold_pose
             face = matrix_to_pose(p + R @ g.face_in_platform, R)
+            if self._backoff is not None:
+                return self._backoff_reference(face)
             return leg_reference(g, face, _ZERO6, _ZERO6, _ZERO6, _ZERO6, _ZERO6)
         x_d, v_d, a_d = plan
         if adm is None:
@@ -502,19 +616,13 @@ class DockingLoop:
             l_d = ref.lengths + ref.rates * tau + 0.5 * ref.accelerations * tau * tau
             ld_dot = ref.rates + ref.accelerations * tau
             x, x_dot = plant.leg_lengths, plant.leg_velocities
-            u = self._motion_step(self.motion, x, x_dot, l_d, ld_dot, ref, dyn, h)
-            if self._blend is not None:
-                previous, t_switch = self._blend
-                lam = (t0 + tau - t_switch) / MOTION_BLEND_TIME
-                if lam >= 1.0:
-                    self._blend = None
-                else:
-                    u_old = self._motion_step(previous, x, x_dot, l_d, ld_dot, ref, dyn, h)
-                    u = lam * u + (1.0 - lam) * u_old
+            u, l_d, ld_dot = self._gated_command(x, x_dot, l_d, ld_dot, ref, dyn, t0 + tau)
             self._u = u
             p_face, R_face = plant.face_pose()
             v_face, w_face = plant.face_twist()
-            contact = self.contact.evaluate(p_face, R_face, v_face, w_face, p_fix, R_fix)
+            contact = self.contact.evaluate(
+                p_face, R_face, v_face, w_face, p_fix, R_fix, check=False
+            )
             self.phase = next_phase(self.phase, contact, self.docking_params)
             wrench = contact.wrench
             try:
@@ -526,6 +634,43 @@ class DockingLoop:
                 self._fault("command_rejected")
                 break
         return wrench, contact
+
+    def _gated_command(self, x, x_dot, l_d, ld_dot, ref, dyn, t):
+        """The motion controller's leg forces through the output gate (app/safety.py).
+
+        The measured legs and the leg reference are checked before the controller runs (a bad
+        reference never reaches its state), its forces after. A violation latches a fault and
+        from then until a reset the last-resort servo hold of the measured leg lengths (clipped
+        into the stroke) replaces the controller. Returns (u, l_d, ld_dot) as commanded.
+        """
+        lim = self.gate_limits
+        if self._safe_hold is None:
+            bad = state_violation(lim, x, x_dot) or gate_violation(lim, _ZERO6, l_d, ld_dot)
+            if bad is None:
+                u = self._motion_step(
+                    self.motion, x, x_dot, l_d, ld_dot, ref, dyn, self.config.plant_dt
+                )
+                if self._blend is not None:
+                    previous, t_switch = self._blend
+                    lam = (t - t_switch) / MOTION_BLEND_TIME
+                    if lam >= 1.0:
+                        self._blend = None
+                    else:
+                        u_old = self._motion_step(
+                            previous, x, x_dot, l_d, ld_dot, ref, dyn, self.config.plant_dt
+                        )
+                        u = lam * u + (1.0 - lam) * u_old
+                bad = gate_violation(lim, u, l_d, ld_dot)
+            if bad is not None:
+                self._fault(bad)
+                self._safe_hold = hold_lengths(lim, x)
+        if self._safe_hold is not None:
+            l_d, ld_dot = self._safe_hold, _ZERO6
+            u = hold_forces(
+                self.gate_limits, self.config.safety, x, x_dot, l_d, dyn.inertia, dyn.gravity_forces
+            )
+        self.last_command = (u, l_d, ld_dot)
+        return u, l_d, ld_dot
 
     def _motion_step(self, motion, x, x_dot, l_d, ld_dot, ref, dyn, h) -> np.ndarray:
         if motion == "arsmc":

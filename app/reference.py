@@ -29,6 +29,7 @@ import numpy as np
 
 from robot.geometry import StewartGeometry
 from robot.kinematics import (
+    cross3,
     inverse_kinematics_with_jacobian,
     jacobian_dot,
     pose_to_matrix,
@@ -72,9 +73,9 @@ def leg_reference(
     w_dot = E @ face_d_ddot[3:] + x_e_ddot[3:]
     r = R @ geometry.face_in_platform
     p = p_face - r
-    w_x_r = np.cross(w, r)
+    w_x_r = cross3(w, r)
     v = v_face - w_x_r
-    a = a_face - np.cross(w_dot, r) - np.cross(w, w_x_r)
+    a = a_face - cross3(w_dot, r) - cross3(w, w_x_r)
     lengths, J = inverse_kinematics_with_jacobian(geometry, p, R)
     twist = np.concatenate([v, w])
     rates = J @ twist

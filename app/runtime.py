@@ -157,12 +157,25 @@ class Runtime:
             self._thread.join(timeout)
             self._thread = None
 
+    def cycle(self) -> Snapshot:
+        """One paced cycle of the loop thread: wait for the tick's deadline, tell the loop how
+        many periods the pacer skipped (its overrun watchdog), tick, publish."""
+        self._latest = paced_tick(self.loop, self._pacer)
+        return self._latest
+
     def _run(self) -> None:
         self._pacer.restart()
         while not self._stop.is_set():
-            self._pacer.wait()
-            self.loop.tick()
-            self._latest = snapshot_of(self.loop, self._pacer.stats())
+            self.cycle()
+
+
+def paced_tick(loop: DockingLoop, pacer: Pacer) -> Snapshot:
+    """Wait for the next deadline, report skipped periods to the loop, tick, snapshot."""
+    before = pacer.overruns
+    pacer.wait()
+    loop.note_overruns(pacer.overruns - before)
+    loop.tick()
+    return snapshot_of(loop, pacer.stats())
 
 
 def _child(config: LoopConfig, speed: float, commands, snapshots, stop) -> None:
@@ -171,14 +184,12 @@ def _child(config: LoopConfig, speed: float, commands, snapshots, stop) -> None:
     pacer = rt._pacer
     pacer.restart()
     while not stop.is_set():
-        pacer.wait()
         while True:
             try:
                 rt.loop.submit(commands.get_nowait())
             except queue.Empty:
                 break
-        rt.loop.tick()
-        snap = snapshot_of(rt.loop, pacer.stats())
+        snap = paced_tick(rt.loop, pacer)
         try:
             snapshots.put_nowait(snap)
         except queue.Full:  # the reader is slow: drop the oldest, keep the newest

@@ -21,6 +21,7 @@ import threading
 import time
 from collections.abc import Callable
 
+from app.console.access import TOKEN_REFUSAL
 from app.console.specs import (
     AXES,
     PARAMS,
@@ -50,7 +51,9 @@ class ControlPanel:
     Args:
         server: the viser server.
         submit: ``runtime.submit``.
-        authorised: ``authorised(client_id)``; clients that are not may watch but not steer.
+        authorised: ``authorised(client_id)`` (the access token): may press E-STOP.
+        steer_refusal: ``steer_refusal(client_id)``: None when the client may steer (holds the
+            control lease), else why not. Default: ``authorised`` alone decides.
         limits: injection limits (component bounds of the injected wrench).
         tabs: a viser tab group to build into (tabs "Run", "Tune", "Inject" are added).
         clock: monotonic clock [s] for the pending timeout.
@@ -62,6 +65,7 @@ class ControlPanel:
         submit: Callable[[Command], None],
         *,
         authorised: Callable[[int], bool] = lambda client_id: True,
+        steer_refusal: Callable[[int], str | None] | None = None,
         limits: InjectionLimits | None = None,
         tabs=None,
         pending_timeout: float = 1.0,
@@ -69,6 +73,7 @@ class ControlPanel:
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.server, self._submit, self._authorised = server, submit, authorised
+        self._steer_refusal = steer_refusal
         self.limits = limits or InjectionLimits()
         self.pending_timeout, self._clock = pending_timeout, clock
         self.revert_delay = revert_delay
@@ -265,8 +270,9 @@ class ControlPanel:
             return None
         with self._lock:
             try:
-                if not self._authorised(client_id):
-                    raise ConsoleInputError("this browser is not unlocked: enter the access token")
+                why = self.refusal(client_id)
+                if why is not None:
+                    raise ConsoleInputError(why)
                 if name in self._local_check:
                     self.local[name] = self._local_check[name](value)
                     self._refused.pop(name, None)
@@ -296,13 +302,20 @@ class ControlPanel:
             self._submit(command)
             return command
 
+    def refusal(self, client_id: int, button: str | None = None) -> str | None:
+        """Why ``client_id`` may not use a control now; E-STOP needs only the token."""
+        if button == "estop" or self._steer_refusal is None:
+            return None if self._authorised(client_id) else TOKEN_REFUSAL
+        return self._steer_refusal(client_id)
+
     def press(self, name: str, client_id: int | None, command: Callable) -> Command | None:
         """A button press from ``client_id``; returns the command submitted."""
         if client_id is None:
             return None
         with self._lock:
-            if not self._authorised(client_id):
-                self.refuse("this browser is not unlocked: enter the access token", client_id)
+            why = self.refusal(client_id, name)
+            if why is not None:
+                self.refuse(why, client_id)
                 return None
             cmd = command(client_name(client_id))
             self._submit(cmd)

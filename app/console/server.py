@@ -5,9 +5,11 @@ Console onto an existing server and runtime (non-blocking, for tests). The conso
 to the runtime through :class:`RuntimeLike` (commands in, immutable snapshots out), so the
 runtime may live in this process or behind a proxy to another one.
 
-Security: viser has no authentication and would bind 0.0.0.0. We bind 127.0.0.1 by default;
-with an access token (given, or generated when binding a non-loopback host) every browser
-may watch, but only a browser that entered the token in its own "Access" box may steer.
+Security (app/console/access.py): viser has no authentication and would bind 0.0.0.0. We bind
+127.0.0.1 by default; with an access token (given, or generated when binding a non-loopback
+host) a browser that has not entered it in its own "Access" box receives no state and changes
+nothing. One authorised browser holds the control lease and steers, the others watch (E-STOP
+works from any of them); "Take control" moves the lease, shown to all. Share URLs are refused.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from app.console.access import TOKEN_REFUSAL, ControlLease, TokenGate, guard_server
 from app.console.panels import ControlPanel, client_name
 from app.console.plots import LivePlots
 from app.console.scene import ConsoleScene, wxyz_to_matrix
@@ -64,58 +67,6 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-class TokenGate:
-    """Which browsers may steer. Without a token, all; with one, those that entered it."""
-
-    def __init__(self, server, token: str | None) -> None:
-        if token is not None and (not isinstance(token, str) or len(token) < 8):
-            raise ValueError("an access token must be a string of at least 8 characters")
-        self.token = token
-        self._unlocked: set[int] = set()
-        self._lock = threading.Lock()
-        if token is not None:
-            server.on_client_connect(self._on_connect)
-            server.on_client_disconnect(self._on_disconnect)
-
-    def authorised(self, client_id: int) -> bool:
-        if self.token is None:
-            return True
-        with self._lock:
-            return client_id in self._unlocked
-
-    def unlock(self, client_id: int, attempt: str) -> bool:
-        """Unlock ``client_id`` if ``attempt`` is the token (constant-time compare)."""
-        ok = isinstance(attempt, str) and secrets.compare_digest(
-            attempt.encode(), str(self.token).encode()
-        )
-        if ok:
-            with self._lock:
-                self._unlocked.add(client_id)
-        return ok
-
-    def _on_connect(self, client) -> None:
-        with client.gui.add_folder("Access", order=-100) as folder:
-            text = client.gui.add_text("access token", "")
-            button = client.gui.add_button("Unlock controls")
-
-        @button.on_click
-        def _(_event) -> None:
-            if self.unlock(client.client_id, text.value):
-                folder.remove()
-                client.add_notification(
-                    "Unlocked", "this browser may steer", auto_close_seconds=3.0
-                )
-            else:
-                text.value = ""
-                client.add_notification(
-                    "Wrong token", "controls stay locked", color="red", auto_close_seconds=3.0
-                )
-
-    def _on_disconnect(self, client) -> None:
-        with self._lock:
-            self._unlocked.discard(client.client_id)
-
-
 class Console:
     """The operator console on ``server`` for ``runtime``; ``start()`` runs its frame loop.
 
@@ -142,6 +93,8 @@ class Console:
         self._every_plot = max(1, round(frame_hz / plot_hz))
         self._every_sync = max(1, round(frame_hz / sync_hz))
         self.gate = TokenGate(server, token)
+        self.guard = guard_server(server, self.gate)
+        self.lease = ControlLease(self._lease_changed)
         if not environment_map:  # the HDR map freezes software WebGL (SwiftShader) 10-12 s
             server.scene.configure_environment_map(None)
         server.initial_camera.position = (1.9, -1.5, 1.6)
@@ -149,10 +102,19 @@ class Console:
         gui = server.gui
         gui.configure_theme(control_width="large")
         self.status = StatusLine(gui)
+        take = gui.add_button("Take control", hint="steer from this browser; the others watch")
+        take.on_click(lambda event: self.take_control(event.client_id))
         tabs = gui.add_tab_group()
         self.panel = ControlPanel(
-            server, runtime.submit, authorised=self.gate.authorised, tabs=tabs
+            server,
+            runtime.submit,
+            authorised=self.gate.authorised,
+            steer_refusal=self.steer_refusal,
+            tabs=tabs,
         )
+        # the guard only checks (a free lease is taken by the first control actually used)
+        self.guard.may_steer = lambda cid: self.lease.holder in (None, cid)
+        self.guard.open_uuids = frozenset((take._impl.uuid, self.panel.buttons["estop"]._impl.uuid))
         with tabs.add_tab("Plots"):
             self.plots = LivePlots(gui)
         self.scene = ConsoleScene(server, runtime.geometry, runtime.fixed_face_pose())
@@ -160,6 +122,7 @@ class Console:
         self._drag_lock = threading.Lock()
         self.scene.drag_handle.on_update(self._on_drag)
         server.on_client_disconnect(self._on_disconnect)
+        server.on_client_connect(self._on_connect)
         self._frame = 0
         self._last_snapshot: Snapshot | None = None
         self._fixed_key = None
@@ -167,11 +130,40 @@ class Console:
         self._thread: threading.Thread | None = None
         self.frame_errors = 0
 
+    # -- access and the control lease ---------------------------------------------------
+    def steer_refusal(self, client_id: int | None) -> str | None:
+        """Why ``client_id`` may not steer now (None: it may; a free lease is taken)."""
+        if client_id is None or not self.gate.authorised(client_id):
+            return TOKEN_REFUSAL
+        if not self.lease.claim(client_id):
+            holder = client_name(self.lease.holder)
+            return f"{holder} holds control: press 'Take control' to take it over"
+        return None
+
+    def take_control(self, client_id: int | None) -> bool:
+        """The explicit takeover by ``client_id`` (an authorised client)."""
+        if client_id is None or not self.gate.authorised(client_id):
+            return False
+        self.lease.take(client_id)
+        return True
+
+    def _lease_changed(self, old: int | None, new: int | None) -> None:
+        with self._drag_lock:  # the old holder's drag ends with its lease
+            if self._drag_client is not None and self._drag_client != new:
+                self._end_drag()
+        text = f"{client_name(new)} has control" if new is not None else "nobody has control"
+        for client in self.server.get_clients().values():
+            if self.gate.authorised(client.client_id):
+                client.add_notification("Control", text, auto_close_seconds=3.0)
+
+    def _on_connect(self, client) -> None:
+        client.gui.add_markdown(f"this browser: **{client_name(client.client_id)}**", order=-50)
+
     # -- the hand-drag spring ------------------------------------------------------------
     async def _on_drag(self, event) -> None:
         """Transform-controls lifecycle (async: runs in order on viser's event loop)."""
         cid = event.client_id
-        if cid is None or not self.gate.authorised(cid):
+        if cid is None or self.steer_refusal(cid) is not None:
             return
         with self._drag_lock:
             if event.phase == "end":
@@ -194,7 +186,8 @@ class Console:
     def _on_disconnect(self, client) -> None:
         with self._drag_lock:
             if self._drag_client == client.client_id:
-                self._end_drag()
+                self._end_drag()  # its injected wrench ramps to zero
+        self.lease.release(client.client_id)
 
     def _drag_pull(self, snap: Snapshot) -> None:
         with self._drag_lock:
@@ -234,7 +227,12 @@ class Console:
             self.scene.flush_paths()
         if self._frame % self._every_sync == 0:
             self.panel.sync(snap)
-            self.status.update(snap, self.panel.last_refusal, len(self.server.get_clients()))
+            self.status.update(
+                snap,
+                self.panel.last_refusal,
+                len(self.server.get_clients()),
+                holder=client_name(self.lease.holder) or "",
+            )
 
     def _loop(self) -> None:
         next_t = time.perf_counter()

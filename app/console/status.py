@@ -16,7 +16,9 @@ def _num(x: float, fmt: str) -> str:
     return format(x, fmt) if isinstance(x, int | float) and math.isfinite(x) else "-"
 
 
-def status_markdown(snap, console_refusal: str = "", clients: int | None = None) -> str:
+def status_markdown(
+    snap, console_refusal: str = "", clients: int | None = None, holder: str | None = None
+) -> str:
     """Markdown of the operator's status line for Snapshot ``snap``."""
     state = _STATE_BADGE.get(snap.run_state, snap.run_state)
     lines = [
@@ -32,6 +34,8 @@ def status_markdown(snap, console_refusal: str = "", clients: int | None = None)
         lines.append(f"console refused: {console_refusal}")
     if clients is not None:
         lines.append(f"browsers connected: {clients}")
+    if holder is not None:
+        lines.append(f"control: **{holder}**" if holder else "control: free")
     return "  \n".join(lines)
 
 
@@ -41,7 +45,9 @@ class StatusLine:
     def __init__(self, gui) -> None:
         self.handle = gui.add_markdown("starting ...")
 
-    def update(self, snap, console_refusal: str = "", clients: int | None = None) -> None:
-        text = status_markdown(snap, console_refusal, clients)
+    def update(
+        self, snap, console_refusal: str = "", clients: int | None = None, holder=None
+    ) -> None:
+        text = status_markdown(snap, console_refusal, clients, holder)
         if self.handle.content != text:
             self.handle.content = text

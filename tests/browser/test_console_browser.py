@@ -163,6 +163,13 @@ def test_crafted_websocket_values_are_refused(app, page):
         )
         send(ws, camera)  # now a full client: its updates reach the callbacks
         wait_until(lambda: len(console.server.get_clients()) >= 2, 5)
+        take = next(
+            h
+            for h in console.server.gui._gui_input_handle_from_uuid.values()
+            if h._impl.is_button and h.label == "Take control"
+        )
+        send(ws, _messages.GuiUpdateMessage(take._impl.uuid, {"value": True}))  # the lease
+        wait_until(lambda: console.lease.holder not in (None, *_page_ids(console)), 5)
         for v in (math.nan, math.inf, 7.5, -1.0):
             send(ws, _messages.GuiUpdateMessage(uuid, {"value": v}))
             time.sleep(0.2)
@@ -175,6 +182,12 @@ def test_crafted_websocket_values_are_refused(app, page):
         10,
         message="the browser shows the runtime's gamma again",
     )
+
+
+def _page_ids(console) -> tuple:
+    """Client ids other than the newest (the browser pages opened before the raw client)."""
+    ids = sorted(console.server.get_clients())
+    return tuple(ids[:-1])
 
 
 def test_two_pages_show_the_same_value(app, browser, page):
