@@ -28,6 +28,7 @@ import asyncio
 import secrets
 import threading
 import time
+import urllib.parse
 from collections.abc import Callable
 
 TOKEN_REFUSAL = "this browser is not unlocked: enter the access token"
@@ -40,6 +41,7 @@ class TokenGate:
         if token is not None and (not isinstance(token, str) or len(token) < 8):
             raise ValueError("an access token must be a string of at least 8 characters")
         self.token = token
+        self._server = server
         self._unlocked: set[int] = set()
         self._lock = threading.Lock()
         if token is not None:
@@ -63,6 +65,8 @@ class TokenGate:
         return ok
 
     def _on_connect(self, client) -> None:
+        if self.unlock(client.client_id, _url_token(self._server, client.client_id)):
+            return  # opened with the printed URL, which carries the token
         with client.gui.add_folder("Access", order=-100) as folder:
             client.gui.add_markdown("Enter the access token to see and steer the console.")
             text = client.gui.add_text("access token", "")
@@ -84,6 +88,30 @@ class TokenGate:
     def _on_disconnect(self, client) -> None:
         with self._lock:
             self._unlocked.discard(client.client_id)
+
+
+def token_url(host: str, port: int, token: str | None) -> str:
+    """The URL the operator opens: with a token, the page's websocket address carries it.
+
+    The viser client connects to the address in its ``?websocket=`` query parameter; the
+    token rides in that address's own query, which the server reads on connection.
+    """
+    page = f"http://{host}:{port}/"
+    if token is None:
+        return page
+    ws = f"ws://{host}:{port}/?" + urllib.parse.urlencode({"token": token})
+    return page + "?" + urllib.parse.urlencode({"websocket": ws})
+
+
+def _url_token(server, client_id: int) -> str:
+    """The token in the query of ``client_id``'s websocket request, or "" (viser internals)."""
+    try:
+        conn = server._websock_server._live_connections[client_id]
+        query = urllib.parse.urlparse(conn.request.path).query
+    except (AttributeError, KeyError):
+        return ""
+    values = urllib.parse.parse_qs(query).get("token", [])
+    return values[0] if len(values) == 1 else ""
 
 
 class ControlLease:

@@ -24,7 +24,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from app.console.access import TOKEN_REFUSAL, ControlLease, TokenGate, guard_server
+from app.console.access import TOKEN_REFUSAL, ControlLease, TokenGate, guard_server, token_url
 from app.console.panels import ControlPanel, client_name
 from app.console.plots import LivePlots
 from app.console.scene import ConsoleScene, wxyz_to_matrix
@@ -309,11 +309,13 @@ def run_console(
         console = build_console(server, runtime, token=token, environment_map=environment_map)
         bound = server.get_port()
         shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
-        print(f"stewart-dock console: http://{shown}:{bound}/", flush=True)
+        print(f"stewart-dock console: {token_url(shown, bound, token)}", flush=True)
         if bound != port and port != 0:
             print(f"(port {port} was busy; viser took {bound})", flush=True)
         if token is not None:
-            print(f"access token (enter it in the browser's Access box): {token}", flush=True)
+            print(
+                f"(or open http://{shown}:{bound}/ and enter the access token {token})", flush=True
+            )
         wait = stop_event or threading.Event()
         while not wait.wait(0.5):
             pass

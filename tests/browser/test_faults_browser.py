@@ -64,3 +64,21 @@ def test_a_browser_without_the_token_sees_only_the_access_box(rig, browser):
         )
     finally:
         page.close()
+
+
+def test_the_printed_url_carries_the_token_and_a_wrong_one_does_not_unlock(rig, browser):
+    """The URL ``stewart-dock console`` prints opens the console directly; a forged token in
+    the same place leaves the page locked."""
+    from app.console.access import token_url
+
+    host, port = rig.url.removeprefix("ws://").split(":")
+    page = browser.new_page()
+    page.set_default_timeout(PAGE_TIMEOUT_MS)
+    try:
+        page.goto(token_url(host, int(port), "not-the-token-at-all"))
+        page.get_by_text("Enter the access token", exact=False).first.wait_for()
+        page.goto(token_url(host, int(port), suite.TOKEN))
+        page.get_by_text("sim time", exact=False).first.wait_for()
+        assert page.get_by_text("Enter the access token", exact=False).count() == 0
+    finally:
+        page.close()
