@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
+import os
 import queue
 import threading
 import time
@@ -164,6 +165,9 @@ class Runtime:
         return self._latest
 
     def _run(self) -> None:
+        # on Linux this applies to the loop thread only; a free-running loop (speed 0) never
+        # sleeps, so it keeps the default priority rather than starve everything else
+        self.priority = _raise_priority() if self.speed > 0 else "default"
         self._pacer.restart()
         while not self._stop.is_set():
             self.cycle()
@@ -178,8 +182,26 @@ def paced_tick(loop: DockingLoop, pacer: Pacer) -> Snapshot:
     return snapshot_of(loop, pacer.stats())
 
 
+def _raise_priority() -> str:
+    """Ask the OS to favour the loop process, as a control process should be: a real-time
+    round-robin slot where permitted (root, or CAP_SYS_NICE), else a lower nice value, else
+    nothing. The loop sleeps between ticks, so it never holds a core it does not need."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(10))
+        return "SCHED_RR 10"
+    except (AttributeError, OSError):
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, -10)
+        return "nice -10"
+    except (AttributeError, OSError):
+        return "default"
+
+
 def _child(config: LoopConfig, speed: float, commands, snapshots, stop) -> None:
     """Body of the isolated loop process: run, drain commands, publish snapshots."""
+    if speed > 0:
+        _raise_priority()
     rt = Runtime(config, speed=speed)
     pacer = rt._pacer
     pacer.restart()
