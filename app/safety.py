@@ -87,19 +87,27 @@ class GateLimits:
         return cls(lo, hi, float(geometry.max_leg_force), float(geometry.max_leg_speed))
 
 
+def _vec6(a) -> np.ndarray | None:
+    if type(a) is not np.ndarray or a.dtype != np.float64:
+        a = np.asarray(a, dtype=float)
+    return a if a.shape == (6,) else None
+
+
 def gate_violation(limits: GateLimits, u, l_d, ld_dot) -> str | None:
     """The fault name for the leg command (forces ``u`` [N], lengths ``l_d`` [m], rates
-    ``ld_dot`` [m/s], each (6,)), or None when it may reach the plant."""
-    u, l_d, ld_dot = (np.asarray(a, dtype=float) for a in (u, l_d, ld_dot))
-    if u.shape != (6,) or l_d.shape != (6,) or ld_dot.shape != (6,):
+    ``ld_dot`` [m/s], each (6,)), or None when it may reach the plant.
+
+    Runs twice per 1 ms substep: ndarray methods, no numpy dispatch wrappers."""
+    u, l_d, ld_dot = _vec6(u), _vec6(l_d), _vec6(ld_dot)
+    if u is None or l_d is None or ld_dot is None:
         return "gate_non_finite"
-    if not math.isfinite(float(u.sum() + l_d.sum() + ld_dot.sum())):
+    if not math.isfinite(u.sum() + l_d.sum() + ld_dot.sum()):
         return "gate_non_finite"
-    if np.any(l_d < limits.length_min) or np.any(l_d > limits.length_max):
+    if (l_d < limits.length_min).any() or (l_d > limits.length_max).any():
         return "gate_stroke"
-    if np.abs(ld_dot).max() > limits.max_speed:
+    if abs(ld_dot).max() > limits.max_speed:
         return "gate_speed"
-    if np.abs(u).max() > limits.max_force:
+    if abs(u).max() > limits.max_force:
         return "gate_force"
     return None
 
@@ -107,12 +115,12 @@ def gate_violation(limits: GateLimits, u, l_d, ld_dot) -> str | None:
 def state_violation(limits: GateLimits, x, x_dot) -> str | None:
     """The fault name for measured leg lengths ``x`` [m] and rates ``x_dot`` [m/s] (6,) past
     the gated stroke or the speed limit (a leg driven to its end-stop), or None."""
-    x, x_dot = np.asarray(x, dtype=float), np.asarray(x_dot, dtype=float)
-    if not math.isfinite(float(x.sum() + x_dot.sum())):
+    x, x_dot = _vec6(x), _vec6(x_dot)
+    if x is None or x_dot is None or not math.isfinite(x.sum() + x_dot.sum()):
         return "state_non_finite"
-    if np.any(x < limits.length_min) or np.any(x > limits.length_max):
+    if (x < limits.length_min).any() or (x > limits.length_max).any():
         return "leg_end_stop"
-    if np.abs(x_dot).max() > limits.max_speed:
+    if abs(x_dot).max() > limits.max_speed:
         return "leg_overspeed"
     return None
 
