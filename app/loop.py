@@ -30,20 +30,18 @@ there. Recovery is ``clear_estop`` (refused until the robot is at rest) or ``res
 
 from __future__ import annotations
 
-import math
 import threading
 from collections import deque
-from dataclasses import dataclass, field, replace
-from typing import NamedTuple
+from dataclasses import replace
 
 import numpy as np
 
 from app.injection import InjectionError, WrenchInjector
+from app.loop_config import MOTION_CONTROLLERS, LoopConfig, LoopError, TickRecord
 from app.reference import LegReference, leg_reference
 from app.safety import (
     GateLimits,
     OverrunWatchdog,
-    SafetyParams,
     backoff_offset,
     gate_violation,
     hold_forces,
@@ -51,7 +49,8 @@ from app.safety import (
     state_violation,
 )
 from app.scenarios import Scenario, ScenarioError, make
-from app.world import DockingCell, Misalignment
+from app.tuning import GAIN_RAMP_TICKS, blended_admittance, merged_admittance
+from app.world import DockingCell
 from control.admittance import AdmittanceController, AdmittanceParams
 from control.arsmc import ArsmcController, ArsmcParams
 from control.errors import ControlError, SensorDataError
@@ -68,78 +67,7 @@ from robot.plant_params import TruePlantParams
 from robot.reachability import check_pose
 from robot.sensor import SensorParams, SixAxisSensor
 
-MOTION_CONTROLLERS = ("arsmc", "inverse-dynamics")
 MOTION_BLEND_TIME = 0.2  # [s] a switch of motion controller blends the two leg forces
-GAIN_RAMP_TICKS = 50  # admittance coefficient changes are ramped over 0.25 s
-
-
-class LoopError(ValueError):
-    """A loop configuration is invalid."""
-
-
-@dataclass(frozen=True)
-class LoopConfig:
-    """Everything that decides a run. Times [s]; ``seed`` drives all randomness."""
-
-    scenario: str = "hold"
-    scenario_args: tuple[tuple[str, object], ...] = ()
-    order: str = "fractional"
-    damping: str = "variable"
-    motion: str = "arsmc"
-    compliance: bool = True
-    misalignment: Misalignment = field(default_factory=Misalignment)
-    seed: int = 0
-    sensor_noise: bool = True
-    control_dt: float = 0.005
-    plant_dt: float = 0.001
-    reference_margin: float = 0.02
-    collision_limit: float = 200.0
-    safety: SafetyParams = field(default_factory=SafetyParams)
-
-    def __post_init__(self) -> None:
-        if self.motion not in MOTION_CONTROLLERS:
-            raise LoopError(f"motion must be one of {MOTION_CONTROLLERS}, got {self.motion!r}")
-        for name in ("control_dt", "plant_dt"):
-            value = getattr(self, name)
-            if not (isinstance(value, float | int) and math.isfinite(value) and value > 0):
-                raise LoopError(f"{name} must be a positive number, got {value!r}")
-        n = round(self.control_dt / self.plant_dt)
-        if n < 1 or abs(n * self.plant_dt - self.control_dt) > 1e-12:
-            raise LoopError(
-                f"plant_dt {self.plant_dt} must divide control_dt {self.control_dt} exactly"
-            )
-
-    @property
-    def n_sub(self) -> int:
-        return round(self.control_dt / self.plant_dt)
-
-
-class TickRecord(NamedTuple):
-    """What one tick did (world axes, SI), for experiments and the console."""
-
-    t: float
-    face_planned: np.ndarray
-    face_reference: np.ndarray
-    face_actual: np.ndarray
-    wrench_raw: np.ndarray
-    wrench_filtered: np.ndarray
-    wrench_face: np.ndarray
-    wrench_contact: np.ndarray
-    wrench_injected: np.ndarray
-    x_e: np.ndarray
-    alpha: np.ndarray
-    damping: np.ndarray
-    leg_lengths: np.ndarray
-    leg_reference: np.ndarray
-    leg_forces: np.ndarray
-    stroke_usage: np.ndarray
-    sliding: np.ndarray
-    inertia_estimate: np.ndarray
-    contact_force_max: float
-    pin_lateral_max: float
-    pin_depths: np.ndarray
-    phase: str
-
 
 _ZERO6 = np.zeros(6)
 _ZERO6.setflags(write=False)
@@ -330,56 +258,20 @@ class DockingLoop:
             raise ValueError(f"unknown command {kind!r}")
 
     def _retune_admittance(self, args: dict) -> None:
-        """New admittance parameters in paper units, applied bumplessly at the next tick."""
-        unknown = set(args) - {
-            "M_D",
-            "K_Dc",
-            "K_Pc",
-            "beta",
-            "gamma",
-            "alpha_form",
-            "force_scale",
-            "mask",
-            "order",
-            "damping",
-        }
-        if unknown:
-            raise ValueError(f"unknown admittance parameter(s) {sorted(unknown)}")
-        paper = self.admittance_params.to_paper_units()
-        if "mask" in args:
-            args["compliant"] = tuple(args.pop("mask"))
-        paper.update(args)
-        new = AdmittanceParams.from_paper_units(
-            paper.pop("M_D"), paper.pop("K_Dc"), paper.pop("K_Pc"), **paper
-        )
-        old = self.admittance_params
+        """New admittance parameters in paper units, ramped in from the next tick."""
+        new = merged_admittance(self.admittance_params, args)
+        self._adm_ramp = (self.admittance_params, new, self.tick_count)
         self.admittance_params = new
-        self._adm_ramp = (old, new, self.tick_count)
 
     def _ramp_admittance(self) -> None:
-        """Move the law's coefficients toward the operator's new ones over GAIN_RAMP_TICKS.
-
-        A step in K_P or M_D is continuous in x_e and its rate, but the fractional law's rate
-        answers it within a tick (like t^0.2) and the motion controller feeds the rate forward:
-        ramping keeps the leg forces free of jumps.
-        """
+        """Move the law's coefficients toward the operator's new ones (app/tuning.py)."""
         if self._adm_ramp is None:
             return
         old, new, start = self._adm_ramp
         lam = min(1.0, (self.tick_count - start + 1) / GAIN_RAMP_TICKS)
         if lam >= 1.0:
             self._adm_ramp = None
-            self.admittance.retune(new)
-            return
-        mix = {
-            name: (1.0 - lam) * np.asarray(getattr(old, name))
-            + lam * np.asarray(getattr(new, name))
-            for name in ("M_D", "K_Dc", "K_Pc", "force_scale")
-        }
-        if old.order == new.order:
-            mix["beta"] = (1.0 - lam) * old.beta + lam * new.beta
-            mix["gamma"] = (1.0 - lam) * old.gamma + lam * new.gamma
-        self.admittance.retune(replace(new, **mix))
+        self.admittance.retune(new if lam >= 1.0 else blended_admittance(old, new, lam))
 
     def _set_controllers(self, args: dict) -> None:
         motion = args.pop("motion", self.motion)
