@@ -22,6 +22,7 @@ import numpy as np
 from app.loop import DockingLoop, LoopConfig
 from app.messages import Command, Snapshot
 from app.pacing import Pacer, PacingStats
+from app.quaternions import rotation_wxyz
 from app.world import DockingCell
 from robot.geometry import StewartGeometry
 
@@ -61,9 +62,7 @@ def loop_params(loop: DockingLoop) -> tuple[tuple[str, object], ...]:
 def snapshot_of(loop: DockingLoop, stats: PacingStats | None = None) -> Snapshot:
     """The immutable view of ``loop`` after its last tick."""
     p, R = loop.plant.platform_pose()
-    from scipy.spatial.transform import Rotation
-
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    w, x, y, z = rotation_wxyz(R)
     r = loop.record
     base = dict(
         tick=loop.tick_count,

@@ -16,7 +16,7 @@ handful of frames (``.position`` / ``.wxyz``) inside ``server.atomic()``:
   handle on the movable segment's end face for the hand-drag spring.
 
 Quaternions: Pinocchio and scipy use (x, y, z, w), viser uses (w, x, y, z); the only
-conversion is :func:`quat_xyzw_to_wxyz`.
+conversion is :func:`app.quaternions.quat_xyzw_to_wxyz`.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from app.quaternions import quat_xyzw_to_wxyz, rotation_wxyz, wxyz_to_matrix
 from robot.geometry import StewartGeometry
 from robot.kinematics import leg_vectors, pose_to_matrix
 from robot.urdf import ASSETS_DIR, URDF_NAME
@@ -41,34 +42,6 @@ TORQUE_SCALE = 0.02  # arrow length per newton-metre [m/(N*m)]
 MIN_ARROW = 0.01  # arrows shorter than this are hidden [m]
 ARROW_LIFT = 0.08  # wrench arrows start this far above the segment's top at the face [m]
 PATH_STEP = 1e-4  # a path point is appended once the face moved this far [m]
-
-
-def quat_xyzw_to_wxyz(q) -> np.ndarray:
-    """Scalar-last (x, y, z, w) quaternions (Pinocchio, scipy) -> viser's (w, x, y, z).
-
-    Works on one quaternion (4,) or a stack (..., 4); returns a new float array.
-    """
-    q = np.asarray(q, dtype=float)
-    if q.shape[-1] != 4:
-        raise ValueError(f"a quaternion has 4 components, got shape {q.shape}")
-    return np.concatenate([q[..., 3:4], q[..., 0:3]], axis=-1)
-
-
-def rotation_wxyz(R) -> np.ndarray:
-    """Rotation matrix (3, 3) or stack (n, 3, 3) -> viser (w, x, y, z) quaternion(s)."""
-    return quat_xyzw_to_wxyz(Rotation.from_matrix(np.asarray(R, dtype=float)).as_quat())
-
-
-def wxyz_to_matrix(q) -> np.ndarray:
-    """Rotation matrix (3, 3) of a unit quaternion given as viser's (w, x, y, z)."""
-    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def z_to_direction_wxyz(directions) -> np.ndarray:
