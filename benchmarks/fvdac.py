@@ -26,26 +26,15 @@ import numpy as np
 
 from control import fractional as fr
 from control.admittance import AdmittanceController, AdmittanceParams
+from control.laplace import talbot
 
 H = 0.005
 M, K, KP, Q, BETA, GAMMA = 5.0, 5.0, 8.0, 20.0, 1.2, 0.9
 X_INF = Q / KP
 
 
-def talbot(F, t, n=24):
-    """Fixed-Talbot inverse Laplace transform (Abate & Valko 2004), t > 0."""
-    t = np.atleast_1d(np.asarray(t, dtype=float))
-    theta = np.arange(1, n) * np.pi / n
-    cot = 1.0 / np.tan(theta)
-    r = 2.0 * n / (5.0 * t)
-    s = r[:, None] * theta * (cot + 1j)
-    sigma = theta + (theta * cot - 1.0) * cot
-    body = (np.exp(t[:, None] * s) * F(s) * (1.0 + 1j * sigma)).real.sum(axis=1)
-    return r / n * (0.5 * np.exp(r * t) * F(r + 0j).real + body)
-
-
 def reference(t):
-    return talbot(lambda s: Q / (s * (M * s**BETA + K * s**GAMMA + KP)), t)
+    return talbot(lambda s: Q / (s * (M * s**BETA + K * s**GAMMA + KP)), t, n=24)
 
 
 def max_error(t, x):

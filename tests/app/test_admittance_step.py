@@ -11,18 +11,8 @@ import pytest
 
 from app.experiments.admittance_step import run
 from control.errors import ParameterError
+from control.laplace import talbot
 from control.step_metrics import step_metrics
-
-
-def _talbot(F, t, n=24):
-    """Fixed-Talbot inverse Laplace transform (Abate & Valko 2004), t > 0."""
-    theta = np.arange(1, n) * np.pi / n
-    cot = 1.0 / np.tan(theta)
-    r = 2.0 * n / (5.0 * t)
-    s = r[:, None] * theta * (cot + 1j)
-    sigma = theta + (theta * cot - 1.0) * cot
-    body = (np.exp(t[:, None] * s) * F(s) * (1.0 + 1j * sigma)).real.sum(axis=1)
-    return r / n * (0.5 * np.exp(r * t) * F(r + 0j).real + body)
 
 
 def _read(out):
@@ -41,7 +31,7 @@ def test_fractional_fixed_z_step_files_and_values(tmp_path):
     np.testing.assert_allclose(t, np.arange(401) * 0.005, atol=1e-12)
     assert x_e[0] == 0.0
     # the SI law 5000 D^1.2 x + 5000 D^0.9 x + 8000 x = 20 by Laplace inversion
-    ref = _talbot(lambda s: 20.0 / (s * (5e3 * s**1.2 + 5e3 * s**0.9 + 8e3)), t[1:])
+    ref = talbot(lambda s: 20.0 / (s * (5e3 * s**1.2 + 5e3 * s**0.9 + 8e3)), t[1:])
     assert np.max(np.abs(x_e[1:] - ref)) < 2e-4 * 2.5e-3
     assert not data[:, 2].any()  # fixed damping: alpha = 0
     np.testing.assert_allclose(data[:, 3], 5000.0)

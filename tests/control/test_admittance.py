@@ -7,11 +7,11 @@ import math
 
 import numpy as np
 import pytest
-from _laplace import talbot
 
 from control import admittance as ad
 from control import fractional as fr
 from control.errors import ParameterError, SensorDataError
+from control.laplace import talbot
 
 H = 0.005
 FZ = np.array([0.0, 0.0, 20.0, 0.0, 0.0, 0.0])  # 20 N along Z (paper, Fig. 8a)

@@ -2,7 +2,7 @@
 
 References: the exact solution of the integer-order law (p = 2, q = 1); numerical inversion of
 X(s) written from the Laplace-transformed law itself (Eq. 15, with every x0 / v0 term kept
-separately) by fixed Talbot and by Bromwich-line quadrature (tests/control/_laplace.py);
+separately) by fixed Talbot and by Bromwich-line quadrature (control/laplace.py);
 finite differences of the responses; and the fractional ODE evaluated with Caputo
 derivatives by quadrature.
 """
@@ -13,11 +13,11 @@ import math
 
 import numpy as np
 import pytest
-from _laplace import bromwich, talbot
 from scipy.integrate import quad
 
 from control import closed_form as cf
 from control.errors import ParameterError
+from control.laplace import bromwich, talbot
 from control.mittag_leffler import mittag_leffler
 
 # (M [N*s^p/m], K [N*s^q/m], p, q). The first is the paper's M_D = K_D = 5 in N, mm, s.

@@ -12,12 +12,12 @@ import math
 
 import numpy as np
 import pytest
-from _laplace import talbot
 
 import control.mittag_leffler
 from control import closed_form as cf
 from control import fractional as fr
 from control.errors import ParameterError
+from control.laplace import talbot
 
 H = 0.005  # [s] control tick
 # The paper's FVDAC Z axis in paper units (N, mm, s): x_inf = 20 / 8 = 2.5 mm.

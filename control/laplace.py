@@ -1,4 +1,5 @@
-"""Numerical inverse Laplace transform for reference solutions in tests (fixed Talbot).
+"""Numerical inverse Laplace transforms (fixed Talbot, Bromwich quadrature): independent
+reference solutions for the fractional laws, used by the tests and benchmarks.
 
 Abate & Valko, "Multi-precision Laplace transform inversion", Int. J. Numer. Meth. Engng 60
 (2004): the Bromwich contour is deformed to s(theta) = r theta (cot theta + i),
