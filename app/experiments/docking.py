@@ -47,13 +47,17 @@ def simulate(
     )
     loop = DockingLoop(cfg)
     docked_at: list[float] = []
+    collided_at: list[float] = []
 
     def stop(lp: DockingLoop) -> bool:
+        """Stop ``hold_after_dock`` after docking, or 1 s after a rigid collision (back-off)."""
         if lp.phase is DockingPhase.DOCKED and not docked_at:
             docked_at.append(lp.t)
+        if "rigid_collision" in lp.faults and not collided_at:
+            collided_at.append(lp.t)
         if docked_at and lp.t >= docked_at[0] + hold_after_dock:
             return True
-        return "rigid_collision" in lp.faults and lp.t >= _collision_time(lp) + 0.5
+        return bool(collided_at) and lp.t >= collided_at[0] + 1.0
 
     label = f"docking compliance {'on' if compliance else 'off'}"
     records, wall = run_loop(
@@ -91,12 +95,6 @@ def simulate(
     }
     columns = _columns(records, loop)
     return summary, columns, records, loop
-
-
-def _collision_time(loop: DockingLoop) -> float:
-    if not hasattr(loop, "_collision_t"):
-        loop._collision_t = loop.t
-    return loop._collision_t
 
 
 def _columns(records, loop) -> dict:
