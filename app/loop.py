@@ -138,19 +138,26 @@ class DockingLoop:
             scenario = replace(scenario, mask=(False,) * 6)
         self._start(scenario)
 
-    def _start(self, scenario: Scenario) -> None:
+    def _start(self, scenario: Scenario, resume: bool = False) -> None:
+        """Fresh controller state for ``scenario``. A new run resets the plant to the
+        scenario's start at rest, with a new sensor tared at rest; ``resume`` (after an
+        E-stop or fault) keeps the plant where it stands, the sensor and its tare."""
         from robot.kinematics import pose_to_matrix
 
-        p_face, R = pose_to_matrix(scenario.start_face_pose)
-        p = p_face - R @ self.geometry.face_in_platform
-        self.plant.reset(p, R)  # raises UnreachablePoseError, nothing changed
+        if not resume:
+            p_face, R = pose_to_matrix(scenario.start_face_pose)
+            p = p_face - R @ self.geometry.face_in_platform
+            self.plant.reset(p, R)  # raises UnreachablePoseError, nothing changed
+            rng = np.random.default_rng(self.config.seed)
+            sensor_params = SensorParams() if self.config.sensor_noise else SensorParams.ideal()
+            self.sensor = SixAxisSensor(rng, sensor_params)
+            self.sensing = SensingPipeline(self._sensing_params())
+            self.sensing.tare()  # zero drift (and payload error) removed at rest, first 0.2 s
+            self.tick_count = 0
+        else:
+            self.sensing.reset()  # filter restarts from the next sample; the bias is kept
         self.scenario = scenario
-        self._t0 = 0.0
-        rng = np.random.default_rng(self.config.seed)
-        sensor_params = SensorParams() if self.config.sensor_noise else SensorParams.ideal()
-        self.sensor = SixAxisSensor(rng, sensor_params)
-        self.sensing = SensingPipeline(self._sensing_params())
-        self.sensing.tare()  # zero drift (and payload error) removed at rest, first 0.2 s
+        self._t0 = self.t
         self.admittance_params = replace(self.admittance_params, compliant=scenario.mask)
         self.admittance = AdmittanceController(self.admittance_params, h=self.config.control_dt)
         self._blend = None
@@ -164,7 +171,6 @@ class DockingLoop:
         self._safe_hold: np.ndarray | None = None  # leg lengths of the last-resort servo hold
         self._backoff: float | None = None  # sim time the rigid-collision back-off started
         self.overrun_watchdog.reset()
-        self.tick_count = 0
         self.faults = []
         self.record: TickRecord | None = None
         self._u = np.zeros(6)
@@ -317,11 +323,7 @@ class DockingLoop:
             face = matrix_to_pose(p + R @ self.geometry.face_in_platform, R)
             from app.scenarios import hold
 
-            scenario = replace(hold(self.cell, face), mask=self.scenario.mask)
-            tick = self.tick_count
-            self._start(scenario)
-            self.tick_count = tick
-            self._t0 = self.t
+            self._start(replace(hold(self.cell, face), mask=self.scenario.mask), resume=True)
             self.run_state = "paused"
 
     def _add_fault(self, name: str) -> None:

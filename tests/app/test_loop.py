@@ -96,9 +96,13 @@ def test_estop_latches_holds_and_clear_resumes_from_the_measured_pose():
     _run(loop, 200)
     assert loop.run_state == "estop"
     assert np.linalg.norm(loop.plant.face_pose()[0] - held) < 2e-4  # holds despite 20 N
+    t_plant, bias = loop.plant.time, loop.sensing.state.bias.copy()
     loop.submit(Command.make("clear_estop"))
     loop.tick()
     assert loop.run_state == "paused" and loop.faults == []
+    # the robot is not teleported and the sensor is not re-tared where it stands (it might be
+    # in contact): the plant's clock and the tare carry on
+    assert loop.plant.time == t_plant and np.array_equal(loop.sensing.state.bias, bias)
     assert np.allclose(loop.scenario.start_face_pose[:3], loop.plant.face_pose()[0], atol=1e-9)
     loop.submit(Command.make("run"))
     _run(loop, 10)
