@@ -30,6 +30,7 @@ from app.console.plots import LivePlots
 from app.console.scene import ConsoleScene, wxyz_to_matrix
 from app.console.specs import DragSpring
 from app.console.status import StatusLine
+from app.heap import TRIM_PERIOD_S, trim_heap
 from app.messages import Command, Snapshot
 from robot.geometry import StewartGeometry
 from robot.kinematics import pose_to_matrix
@@ -236,7 +237,11 @@ class Console:
 
     def _loop(self) -> None:
         next_t = time.perf_counter()
+        next_trim = next_t + TRIM_PERIOD_S
         while not self._stop.is_set():
+            if time.perf_counter() >= next_trim:  # app/heap.py: keeps the soak flat
+                trim_heap()
+                next_trim += TRIM_PERIOD_S
             try:
                 self.update()
             except Exception:  # a console frame must never take the runtime down
