@@ -105,6 +105,8 @@ class DockingLoop:
         self.fixed_face = self.cell.fixed_face()
         self.injector = WrenchInjector()
         self.gate_limits = GateLimits.for_geometry(self.geometry, self.config.safety)
+        self._home_lengths = self.geometry.home_leg_lengths
+        self._half_stroke = 0.5 * self.geometry.stroke
         self.overrun_watchdog = OverrunWatchdog(self.config.safety.overrun_limit)
         self.last_command: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._commands: deque = deque()
@@ -395,7 +397,7 @@ class DockingLoop:
             self.injector.release(t)
 
     def _control_period(self) -> None:
-        g, plant = self.geometry, self.plant
+        plant = self.plant
         t = self.t
         self._scheduled(t)
         sample = self.sensor.read(plant)
@@ -420,7 +422,6 @@ class DockingLoop:
                 self._backoff = self.t + self.config.control_dt
         self.tick_count += 1
         face_p, face_R = plant.face_pose()
-        check = check_pose(g, ref.p, ref.R)
         self.record = TickRecord(
             t=self.t,
             face_planned=plan[0],
@@ -437,7 +438,7 @@ class DockingLoop:
             leg_lengths=plant.leg_lengths,
             leg_reference=ref.lengths,
             leg_forces=self._u.copy(),
-            stroke_usage=check.stroke_usage,
+            stroke_usage=(ref.lengths - self._home_lengths) / self._half_stroke,
             sliding=self._sliding.copy(),
             inertia_estimate=np.asarray(self.arsmc.state.m_hat).copy(),
             contact_force_max=contact.max_contact_force if contact is not None else 0.0,
@@ -466,9 +467,7 @@ class DockingLoop:
             self.hold_pose = self.plant.platform_pose()  # stop backing off, hold here
             self._backoff = None
             self._add_fault("backoff_unreachable")
-            p, R = self.hold_pose
-            here = matrix_to_pose(p + R @ g.face_in_platform, R)
-            return leg_reference(g, here, _ZERO6, _ZERO6, _ZERO6, _ZERO6, _ZERO6)
+            return self._hold_reference(self.hold_pose)
         if self._backoff_done():  # arrived: hold the end of the retreat
             self.hold_pose = (ref.p, ref.R)
             self._backoff = None
@@ -477,14 +476,19 @@ class DockingLoop:
     def _last_x_e(self) -> np.ndarray:
         return self.record.x_e if self.record is not None else _ZERO6
 
+    def _hold_reference(self, pose: tuple[np.ndarray, np.ndarray]) -> LegReference:
+        """Leg references that hold the platform at ``pose`` (p, R), at rest."""
+        p, R = pose
+        face = matrix_to_pose(p + R @ self.geometry.face_in_platform, R)
+        return leg_reference(self.geometry, face, _ZERO6, _ZERO6, _ZERO6, _ZERO6, _ZERO6)
+
     def _reference(self, plan, adm) -> LegReference:
         g = self.geometry
         if self.hold_pose is not None:
-            p, R = self.hold_pose
-            face = matrix_to_pose(p + R @ g.face_in_platform, R)
             if self._backoff is not None:
-                return self._backoff_reference(face)
-            return leg_reference(g, face, _ZERO6, _ZERO6, _ZERO6, _ZERO6, _ZERO6)
+                p, R = self.hold_pose
+                return self._backoff_reference(matrix_to_pose(p + R @ g.face_in_platform, R))
+            return self._hold_reference(self.hold_pose)
         x_d, v_d, a_d = plan
         if adm is None:
             ref = leg_reference(g, x_d, v_d, a_d, self._last_x_e(), _ZERO6, _ZERO6)
@@ -494,9 +498,7 @@ class DockingLoop:
         check = check_pose(g, ref.p, ref.R, margin=self.config.reference_margin)
         if not check.reachable:
             self._fault("unreachable_reference")
-            p, R = self.hold_pose
-            face = matrix_to_pose(p + R @ g.face_in_platform, R)
-            return leg_reference(g, face, _ZERO6, _ZERO6, _ZERO6, _ZERO6, _ZERO6)
+            return self._hold_reference(self.hold_pose)
         return ref
 
     def _substeps(self, ref: LegReference, dyn, t0: float):
@@ -582,9 +584,5 @@ class DockingLoop:
             dyn.gravity_forces,
         )
 
-    # -- read-out ------------------------------------------------------------------------------
-    def telemetry(self) -> TickRecord | None:
-        return self.record
 
-
-__all__ = ["ControlError", "DockingLoop", "LoopConfig", "LoopError", "TickRecord"]
+__all__ = ["DockingLoop", "LoopConfig", "LoopError", "TickRecord"]
