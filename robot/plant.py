@@ -47,6 +47,7 @@ from robot.errors import PlantDivergedError, RobotError
 from robot.geometry import StewartGeometry
 from robot.kinematics import jacobian
 from robot.pin_model import N_LEGS, ChainModel
+from robot.plant_kernel import generalized_forces, state_frames
 from robot.plant_params import PayloadSpec, SimulationParams, TruePlantParams
 from robot.reachability import require_reachable
 
@@ -65,13 +66,6 @@ def _as_slice(idx: np.ndarray):
     return idx
 
 
-def _cross(a, b) -> np.ndarray:
-    """a x b of two 3-vectors (np.cross costs ~15-40 us per call here)."""
-    a0, a1, a2 = a.tolist()
-    b0, b1, b2 = b.tolist()
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-
-
 def _readonly(*arrays: np.ndarray) -> None:
     for a in arrays:
         a.setflags(write=False)
@@ -79,7 +73,8 @@ def _readonly(*arrays: np.ndarray) -> None:
 
 class _StateFrames:
     """World-axes pose and twist of the platform and end face for one (immutable) state,
-    computed on first use; read-only arrays, shared by every accessor call on that state."""
+    filled on first use by :meth:`StewartPlant._frames_of`; read-only arrays, shared by every
+    accessor call on that state."""
 
     __slots__ = ("face", "face_offset", "face_twist", "pose", "state", "twist")
 
@@ -194,11 +189,28 @@ class StewartPlant:
         )
         c = self._chain
         self._iq, self._iv = _as_slice(c.idx.prismatic_q), _as_slice(c.idx.prismatic_v)
-        self._ff_v = c.idx.ff_v
+        self._ff_q, self._ff_v = c.idx.ff_q, c.idx.ff_v
         self._half_stroke = 0.5 * self.geometry.stroke
-        self._force_limit = self.params.force_limit(self.geometry)
-        friction = self.params.friction
-        self._friction = friction.forces if friction.viscous > 0 or friction.coulomb > 0 else None
+        friction, stop = self.params.friction, self.params.end_stop
+        iq, iv = c.idx.prismatic_q, c.idx.prismatic_v
+        stride = int(iq[1] - iq[0])
+        if not (np.all(np.diff(iq) == stride) and np.all(np.diff(iv) == stride)):
+            raise RobotError("prismatic joints are not evenly spaced in q and v")
+        self._layout = np.array([c.model.nv, iq[0], iv[0], stride, c.idx.ff_q, c.idx.ff_v])
+        self._limits = np.array(
+            [
+                self.params.force_limit(self.geometry),
+                friction.viscous,
+                friction.coulomb,
+                friction.velocity_scale,
+                self._half_stroke,
+                stop.stiffness,
+                stop.damping,
+            ]
+        )
+        placement = c.model.jointPlacements[c.idx.platform_joint]
+        self._R0 = np.array(placement.rotation)
+        self._p0 = np.array(placement.translation)
         self._dt = self.sim.dt
         self._prox = pin.ProximalSettings(1e-12, 0.0, 1)
         self._gravity = _frozen(self.params.gravity)
@@ -210,7 +222,6 @@ class StewartPlant:
             self._face_in_platform.tolist(),
             self._com_in_platform.tolist(),
         )
-        self._face_list = self._face_in_platform.tolist()
         self._check_every = self.sim.check_every
         self._nv = self._chain.model.nv
         self._frames = _StateFrames(None)
@@ -269,26 +280,18 @@ class StewartPlant:
         st = self._state
         c = self._chain
         q, v = st.q, st.v
-        rates, stroke = v[self._iv], q[self._iq]
-        f_act = np.minimum(np.maximum(f_cmd, -self._force_limit), self._force_limit)
-        f_fric = self._friction(rates) if self._friction is not None else _ZERO6
-        h = self._half_stroke
-        if np.abs(stroke).max() > h:
-            f_stop, contact = self.params.end_stop.forces(stroke, rates, -h, h)
-        else:
-            f_stop, contact = _ZERO6, _NO_CONTACT
-        tau = np.zeros(self._nv)
-        tau[self._iv] = f_act + f_fric + f_stop
-        if wrench is not _ZERO6 and wrench.any():
-            f = self._ff_v
-            tau[f : f + 6] = self._platform_local_wrench(q, wrench)
+        tau, legs, contact = generalized_forces(
+            f_cmd, wrench, q, v, self._layout, self._limits, self._R0, self._face_in_platform
+        )
+        legs.setflags(write=False)  # rows: actuator, friction, end-stop (read-only views)
+        f_act, f_fric, f_stop = legs
         ddq = pin.constraintDynamics(c.model, c.data, q, v, tau, c.cms, c.cds, self._prox)
         dt = self._dt
         v_new = v + ddq * dt
         q_new = pin.integrate(c.model, q, v_new * dt)
         if not math.isfinite(q_new.sum() + v_new.sum()):
             raise PlantDivergedError(f"plant state went non-finite at t = {self.time:.4f} s")
-        _readonly(q_new, v_new, ddq, f_act, f_fric, f_stop, contact)
+        _readonly(q_new, v_new, ddq, contact)
         new = PlantSnapshot(
             st.step_count + 1,
             q_new,
@@ -324,21 +327,6 @@ class StewartPlant:
             new = dataclasses.replace(new, q=q_closed)
         self._checkpoint = new
         return new
-
-    def _platform_local_wrench(self, q: np.ndarray, wrench: np.ndarray) -> list[float]:
-        """World wrench at the end face -> [F; T] in the platform joint frame at its origin."""
-        R = self._pose_of(q)[1]
-        # F and T_face in platform axes (rows @ R = R^T row); T_o = T_face + (p_face - p_o) x F
-        (f0, f1, f2), (t0, t1, t2) = (wrench.reshape(2, 3) @ R).tolist()
-        r0, r1, r2 = self._face_list
-        return [
-            f0,
-            f1,
-            f2,
-            t0 + (r1 * f2 - r2 * f1),
-            t1 + (r2 * f0 - r0 * f2),
-            t2 + (r0 * f1 - r1 * f0),
-        ]
 
     # -- accessors (world axes) ----------------------------------------------------------------
     @property
@@ -401,65 +389,44 @@ class StewartPlant:
         s = self._state.q[self._iq]
         return np.maximum(np.abs(s) - self._half_stroke, 0.0)
 
-    # Pose and twist accessors: computed once per state (the state is immutable) and returned
-    # as read-only arrays shared by every call on that state.
+    # Pose and twist accessors: computed once per state (the state is immutable, one kernel
+    # call) and returned as read-only arrays shared by every call on that state.
     def _state_frames(self) -> _StateFrames:
         fr = self._frames
         st = self._state
         if fr.state is not st:
-            fr = self._frames = _StateFrames(st)
+            fr = self._frames = self._frames_of(st)
         return fr
 
-    def _pose_in(self, fr: _StateFrames) -> tuple[np.ndarray, np.ndarray]:
-        if fr.pose is None:
-            p, R = self._chain.platform_pose(fr.state.q)
-            _readonly(p, R)
-            fr.pose = (p, R)
-        return fr.pose
-
-    def _twist_in(self, fr: _StateFrames) -> tuple[np.ndarray, np.ndarray]:
-        if fr.twist is None:
-            R = self._pose_in(fr)[1]
-            f = self._ff_v
-            v, w = R @ fr.state.v[f : f + 3], R @ fr.state.v[f + 3 : f + 6]
-            _readonly(v, w)
-            fr.twist = (v, w)
-        return fr.twist
-
-    def _face_in(self, fr: _StateFrames) -> tuple[np.ndarray, np.ndarray]:
-        if fr.face is None:
-            p, R = self._pose_in(fr)
-            offset = R @ self._face_in_platform
-            p_face = p + offset
-            _readonly(offset, p_face)
-            fr.face_offset, fr.face = offset, (p_face, R)
-        return fr.face
+    def _frames_of(self, st: PlantSnapshot) -> _StateFrames:
+        fr = _StateFrames(st)
+        rows = state_frames(
+            st.q, st.v, self._ff_q, self._ff_v, self._R0, self._p0, self._face_in_platform
+        )
+        rows.setflags(write=False)  # the views below are read-only too
+        p, R, v, w, p_face, offset, v_face = rows[0], rows[1:4], *rows[4:]
+        fr.pose, fr.twist, fr.face, fr.face_offset = (p, R), (v, w), (p_face, R), offset
+        fr.face_twist = (v_face, w)
+        return fr
 
     def platform_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Platform frame (p [m], R) in the world (read-only arrays)."""
-        return self._pose_in(self._state_frames())
+        return self._state_frames().pose
 
     def platform_twist(self) -> tuple[np.ndarray, np.ndarray]:
         """(velocity of the platform origin [m/s], angular velocity [rad/s]), world axes
         (read-only arrays)."""
-        return self._twist_in(self._state_frames())
+        return self._state_frames().twist
 
     def face_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """End-face centre [m] and its axes (parallel to the platform's) in the world
         (read-only arrays)."""
-        return self._face_in(self._state_frames())
+        return self._state_frames().face
 
     def face_twist(self) -> tuple[np.ndarray, np.ndarray]:
         """(velocity of the end-face centre [m/s], angular velocity [rad/s]), world axes
         (read-only arrays)."""
-        fr = self._state_frames()
-        if fr.face_twist is None:
-            self._face_in(fr)
-            v, w = self._twist_in(fr)
-            v_face = v + _cross(w, fr.face_offset)
-            _readonly(v_face)
-            fr.face_twist = (v_face, w)
-        return fr.face_twist
+        return self._state_frames().face_twist
 
     def sensor_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Sensor flange origin [m] and axes in the world (R read-only)."""

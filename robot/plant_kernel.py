@@ -1,0 +1,166 @@
+"""Compiled (numba) arithmetic of one :class:`robot.plant.StewartPlant` step.
+
+Two kernels on plain float arrays, around the Pinocchio calls (``constraintDynamics`` and
+``integrate`` stay in Python):
+
+- :func:`generalized_forces`: the joint-space force vector tau (nv,) of a step: actuator
+  forces saturated at the force limit, smooth leg friction ``-c v - F_c tanh(v / v_eps)``
+  (robot/plant_params.py :class:`FrictionParams`), unilateral end-stop spring-dampers outside
+  the stroke (:class:`EndStopParams`), and the external wrench at the end face (world axes)
+  reduced to the platform joint: ``F_p = R^T F``, ``T_p = R^T T + r x F_p`` with ``r`` the face
+  centre in platform axes.
+- :func:`state_frames`: the world-axes pose and twist of the platform and of the end face for a
+  configuration/velocity pair. The free-flyer holds ``[x, y, z, qx, qy, qz, qw]`` of the
+  platform relative to its joint placement (R0, p0), and a body twist ``[v; w]`` in platform
+  axes; the rotation uses Eigen's quaternion-to-matrix formula (what Pinocchio evaluates), so
+  the result equals ``placement * XYZQUATToSE3(q)`` to round-off.
+
+The formulas are the plant's own; tests/robot/test_plant_kernel.py compares both kernels with
+the NumPy/Pinocchio expressions they replace. One call costs ~1 us, against ~12 us for the same
+arithmetic as NumPy calls on (6,) arrays (benchmarks/plant.py).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def quaternion_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """Rotation (3, 3) of the quaternion (x, y, z, w), Eigen's formula (exact for unit)."""
+    tx, ty, tz = 2.0 * x, 2.0 * y, 2.0 * z
+    twx, twy, twz = tx * w, ty * w, tz * w
+    txx, txy, txz = tx * x, ty * x, tz * x
+    tyy, tyz, tzz = ty * y, tz * y, tz * z
+    R = np.empty((3, 3))
+    R[0, 0] = 1.0 - (tyy + tzz)
+    R[0, 1] = txy - twz
+    R[0, 2] = txz + twy
+    R[1, 0] = txy + twz
+    R[1, 1] = 1.0 - (txx + tzz)
+    R[1, 2] = tyz - twx
+    R[2, 0] = txz - twy
+    R[2, 1] = tyz + twx
+    R[2, 2] = 1.0 - (txx + tyy)
+    return R
+
+
+@njit(cache=True, nogil=True)
+def platform_rotation(q: np.ndarray, ff_q: int, R0: np.ndarray) -> np.ndarray:
+    """World rotation of the platform, ``R0 @ R(quaternion of q)`` (3, 3)."""
+    Rq = quaternion_matrix(q[ff_q + 3], q[ff_q + 4], q[ff_q + 5], q[ff_q + 6])
+    return R0 @ Rq
+
+
+@njit(cache=True, nogil=True)
+def generalized_forces(
+    f_cmd: np.ndarray,
+    wrench: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    layout: np.ndarray,
+    limits: np.ndarray,
+    R0: np.ndarray,
+    face: np.ndarray,
+):
+    """(tau (nv,), leg forces (3, 6) [N], end-stop contact (6,) bool).
+
+    Rows of the leg forces: actuator (saturated), friction, end-stop; positive extends. (One
+    array instead of three: each array a kernel returns costs ~0.35 us of boxing.)
+
+    Args:
+        f_cmd: commanded leg forces (6,) [N], positive extends.
+        wrench: external wrench ON the movable segment at the face centre, world (6,) [N, N*m].
+        q, v: configuration (nq,) and velocity (nv,) of the tree.
+        layout: int64 [nv, first prismatic q, first prismatic v, prismatic stride, ff_q, ff_v].
+        limits: [force limit N, viscous N*s/m, Coulomb N, v_eps m/s, half stroke m,
+            end-stop stiffness N/m, end-stop damping N*s/m].
+        R0: rotation of the platform joint placement (3, 3).
+        face: end-face centre in platform axes (3,) [m].
+    """
+    nv, iq, iv, step, ff_q, ff_v = layout[0], layout[1], layout[2], layout[3], layout[4], layout[5]
+    f_lim, visc, coul, v_eps, h, k_stop, c_stop = (
+        limits[0],
+        limits[1],
+        limits[2],
+        limits[3],
+        limits[4],
+        limits[5],
+        limits[6],
+    )
+    tau = np.zeros(nv)
+    legs = np.zeros((3, 6))
+    f_act, f_fric, f_stop = legs[0], legs[1], legs[2]
+    contact = np.zeros(6, dtype=np.bool_)
+    for i in range(6):
+        rate = v[iv + i * step]
+        stroke = q[iq + i * step]
+        f_act[i] = min(max(f_cmd[i], -f_lim), f_lim)
+        f_fric[i] = -visc * rate - coul * math.tanh(rate / v_eps)
+        if stroke < -h:  # below the lower stop: push out, never pull in
+            f_stop[i] = max(-k_stop * (stroke + h) - c_stop * rate, 0.0)
+            contact[i] = True
+        elif stroke > h:
+            f_stop[i] = min(-k_stop * (stroke - h) - c_stop * rate, 0.0)
+            contact[i] = True
+        tau[iv + i * step] = f_act[i] + f_fric[i] + f_stop[i]
+    if wrench[0] != 0.0 or wrench[1] != 0.0 or wrench[2] != 0.0:
+        nonzero = True
+    else:
+        nonzero = wrench[3] != 0.0 or wrench[4] != 0.0 or wrench[5] != 0.0
+    if nonzero:
+        R = platform_rotation(q, ff_q, R0)
+        # F and T in platform axes (R^T x), then T_o = T_face + r x F
+        f0 = R[0, 0] * wrench[0] + R[1, 0] * wrench[1] + R[2, 0] * wrench[2]
+        f1 = R[0, 1] * wrench[0] + R[1, 1] * wrench[1] + R[2, 1] * wrench[2]
+        f2 = R[0, 2] * wrench[0] + R[1, 2] * wrench[1] + R[2, 2] * wrench[2]
+        t0 = R[0, 0] * wrench[3] + R[1, 0] * wrench[4] + R[2, 0] * wrench[5]
+        t1 = R[0, 1] * wrench[3] + R[1, 1] * wrench[4] + R[2, 1] * wrench[5]
+        t2 = R[0, 2] * wrench[3] + R[1, 2] * wrench[4] + R[2, 2] * wrench[5]
+        r0, r1, r2 = face[0], face[1], face[2]
+        tau[ff_v + 0] = f0
+        tau[ff_v + 1] = f1
+        tau[ff_v + 2] = f2
+        tau[ff_v + 3] = t0 + (r1 * f2 - r2 * f1)
+        tau[ff_v + 4] = t1 + (r2 * f0 - r0 * f2)
+        tau[ff_v + 5] = t2 + (r0 * f1 - r1 * f0)
+    return tau, legs, contact
+
+
+@njit(cache=True, nogil=True)
+def state_frames(
+    q: np.ndarray,
+    v: np.ndarray,
+    ff_q: int,
+    ff_v: int,
+    R0: np.ndarray,
+    p0: np.ndarray,
+    face: np.ndarray,
+):
+    """Rows (9, 3), world axes: p, R (3 rows), v_origin, w, p_face, face offset R r, v_face
+    of the platform and its end face (one array: the caller takes views).
+
+    ``p0``, ``R0``: the platform joint placement; ``face``: the face centre in platform axes.
+    ``v_face = v_origin + w x (R r)``.
+    """
+    out = np.empty((9, 3))
+    R = platform_rotation(q, ff_q, R0)
+    out[1:4] = R
+    out[0] = p0 + R0 @ q[ff_q : ff_q + 3]
+    v_lin = R @ v[ff_v : ff_v + 3]
+    w = R @ v[ff_v + 3 : ff_v + 6]
+    offset = R @ face
+    out[4] = v_lin
+    out[5] = w
+    out[6] = out[0] + offset
+    out[7] = offset
+    out[8, 0] = v_lin[0] + (w[1] * offset[2] - w[2] * offset[1])
+    out[8, 1] = v_lin[1] + (w[2] * offset[0] - w[0] * offset[2])
+    out[8, 2] = v_lin[2] + (w[0] * offset[1] - w[1] * offset[0])
+    return out
+
+
+__all__ = ["generalized_forces", "platform_rotation", "quaternion_matrix", "state_frames"]
