@@ -9,7 +9,11 @@ Per tick (sim time exact: ``control_dt`` per tick, ``n_sub`` plant substeps of `
 4. the planned face trajectory (+) x_e -> platform reference -> leg references (app/reference);
    the reference pose is gated by the reachability check (robot/reachability);
 5. the nominal model (robot/nominal) gives the gravity load per leg and the leg-space inertia at
-   the reference pose, the same for both motion controllers;
+   the reference pose, the same for both motion controllers; it is re-evaluated when the pose
+   has moved by more than 0.1 mm (or 1e-4 in a rotation entry, 0.006 deg) since the last
+   evaluation: over 0.1 mm (or 1e-4 rad) the gravity load per leg (137 N at home) changes by at
+   most 0.10 N and the leg-space inertia by 1.2e-4 of itself, against 15 N of leg friction
+   and a 4 % payload error the controller does not model;
 6. ``n_sub`` plant substeps: the motion controller (ARSMC or the inverse-dynamics baseline) runs
    at the plant rate, as a servo drive's lower computer does, on the 5 ms leg reference
    extrapolated to second order; contact (robot/contact) and the injected wrench act at the
@@ -86,6 +90,8 @@ class DockingLoop:
         inverse_dynamics: InverseDynamicsParams | None = None,
     ):
         self.config = config or LoopConfig()
+        cfg = self.config
+        self._substep_times = (np.arange(cfg.n_sub) * cfg.plant_dt)[:, None]  # (n_sub, 1) [s]
         self.geometry = geometry or StewartGeometry()
         self.cell = DockingCell(geometry=self.geometry, misalignment=self.config.misalignment)
         self.plant = StewartPlant(self.geometry, plant_params)
@@ -97,7 +103,7 @@ class DockingLoop:
         self._adm_ramp = None  # (old params, new params, start tick)
         self.arsmc = ArsmcController(arsmc or ArsmcParams.paper_defaults())
         self.inverse_dynamics = inverse_dynamics or InverseDynamicsParams.paper_defaults()
-        self.nominal = NominalModel(self.geometry, cache_tolerance=1e-5)
+        self.nominal = NominalModel(self.geometry, cache_tolerance=1e-4)
         self.contact = ContactModel(self.cell.segments)
         self.docking_params = DockingParams.for_geometry(
             self.cell.segments, force_limit=self.config.collision_limit
@@ -507,10 +513,13 @@ class DockingLoop:
         p_fix, R_fix = self.fixed_face
         contact = None
         wrench = np.zeros(6)
+        # the leg reference at each substep: l + l' tau + l'' tau^2 / 2, l' + l'' tau (rows)
+        taus = self._substep_times
+        lengths = ref.lengths + taus * ref.rates + (0.5 * taus * taus) * ref.accelerations
+        rates = ref.rates + taus * ref.accelerations
         for k in range(cfg.n_sub):
             tau = k * h
-            l_d = ref.lengths + ref.rates * tau + 0.5 * ref.accelerations * tau * tau
-            ld_dot = ref.rates + ref.accelerations * tau
+            l_d, ld_dot = lengths[k], rates[k]
             x, x_dot = plant.leg_lengths, plant.leg_velocities
             u, l_d, ld_dot = self._gated_command(x, x_dot, l_d, ld_dot, ref, dyn, t0 + tau)
             self._u = u
