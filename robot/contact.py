@@ -26,10 +26,19 @@ an unbounded plane and hole bottoms are not modelled (hole_depth > pin_protrusio
 stiffness adds up over active points: an untilted tip flat on the face rests on three points
 (3 k_pin), a pin pressed on a hole wall on two (2 k_pin).
 
-Cost: while every pin is still in front of the movable face (approach) only the rim is tested
-(~12 us); otherwise ~60 vectorised numpy operations over 6 x 6 + 12 points (~75-90 us on the
-2-core box, see benchmarks/contact.py). The input validation adds ~10 us; a caller that passes
+Cost: the evaluation is a compiled kernel (numba, robot/contact_kernel.py: plain loops over
+the 6 x 6 pin points and the rim, allocating only the result's two fresh arrays). Median per
+call on the 2-core box (benchmarks/contact.py, read-only inputs as the plant passes them):
+~2.7 us while every pin is still in front of the movable face (approach: only the rim and the
+tip heights are tested), ~3.5 us with pins on the lead-ins, in the holes or the faces seated,
+against 12 us and 78 us for the vectorised numpy implementation it replaced (kept as
+``_evaluate_numpy``, the reference of the tests); ~1 us of it is numba's call dispatch and ~1.5
+us building the result. The input validation (also compiled) adds ~2 us; a caller that passes
 the plant's own arrays every substep skips it with ``ContactModel.evaluate(..., check=False)``.
+The kernel compiles at its first call, not at import: ~3-4 s, plus ~2 s for each further
+combination of read-only / writable input arrays; numba caches the machine code in
+robot/__pycache__ (~0.3 s to load in a later process; no cache, with a warning, where no
+cache directory is writable).
 
 Force at a point with penetration pen > 0 and penetration rate pen' (movable-body velocity):
 fn = max(0, k pen + c pen') -- unilateral, damping never pulls -- along the contact normal,
@@ -47,6 +56,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from robot.contact_kernel import N_FIXED_OUT, check_inputs, contact_kernel, pack_constants
 from robot.errors import RobotError
 from robot.segments import SegmentGeometry, hole_centres, pin_base_centres
 
@@ -155,16 +165,19 @@ _N_VERTEX_KINDS = 4  # pin vertices: tip far, tip near, chamfer-end far, tip low
 _N_PIN_POINTS = _N_VERTEX_KINDS + 2  # + hole edges: mouth, chamfer bottom
 _Y = np.array([0.0, 1.0, 0.0])
 _ZERO3 = np.zeros(3)
-_EYE2 = np.concatenate((np.eye(3), np.eye(3)))
+_V3, _M3 = (3,), (3, 3)
+_new_result = tuple.__new__  # ContactResult without NamedTuple.__new__'s Python frame
 
 
 @dataclass(frozen=True)
 class ContactModel:
-    """Segment geometry + contact parameters, with the constant arrays precomputed.
+    """Segment geometry + contact parameters, with the constant arrays precomputed: the
+    compiled kernel's (``_k``) and the numpy reference's (``_c``).
 
-    Pin-side contact points are stored kind-major: rows [k * n + i] for kind k (tip far, tip
-    near, chamfer-end far, tip lowest: pin vertices tested against the movable body; mouth
-    edge, chamfer-bottom edge: hole edges tested against the pin) and pin i, then the rim.
+    In the reference, pin-side contact points are stored kind-major: rows [k * n + i] for kind
+    k (tip far, tip near, chamfer-end far, tip lowest: pin vertices tested against the movable
+    body; mouth edge, chamfer-bottom edge: hole edges tested against the pin) and pin i, then
+    the rim.
     """
 
     geometry: SegmentGeometry = field(default_factory=SegmentGeometry)
@@ -249,6 +262,8 @@ class ContactModel:
             if isinstance(value, np.ndarray):
                 value.flags.writeable = False
         object.__setattr__(self, "_c", consts)
+        kernel_consts = pack_constants(g, p, body, pin, pin_base_centres(g), holes, rim)
+        object.__setattr__(self, "_k", (kernel_consts, n, N_FIXED_OUT + 5 * n, p.seat_tolerance))
 
     def evaluate(self, p, R, v, w, p_fixed, R_fixed, check: bool = True) -> ContactResult:
         """Contact wrench and diagnostics; see ``evaluate_contact``.
@@ -259,8 +274,31 @@ class ContactModel:
         (3, 3). Bad input then gives a meaningless result instead of a RobotError.
         """
         if check:
-            return evaluate_contact(self, p, R, v, w, p_fixed, R_fixed)
-        return _evaluate(self, p, R, v, w, p_fixed, R_fixed)
+            p, R, v, w, p_fixed, R_fixed = _validated(p, R, v, w, p_fixed, R_fixed)
+        consts, n, size, tol = self._k
+        out = np.empty(size)  # fresh each call: the arrays handed out are views of it
+        engaged = np.empty(n, np.bool_)
+        status, gap, f_max, energy = contact_kernel(
+            consts, p, R, v, w, p_fixed, R_fixed, out, engaged
+        )
+        o = N_FIXED_OUT
+        return _new_result(  # force, torque, insertion_depth, engaged, ...
+            ContactResult,
+            (
+                out[0:3],
+                out[3:6],
+                out[o : o + n],
+                engaged,
+                out[o + 2 * n :].reshape(n, 3),
+                out[o + n : o + 2 * n],
+                out[6:9],
+                f_max,
+                gap,
+                gap <= tol,
+                status == 2,
+                energy,
+            ),
+        )
 
 
 def _arr(x, shape, name) -> np.ndarray:
@@ -268,6 +306,40 @@ def _arr(x, shape, name) -> np.ndarray:
     if a.shape != shape:
         raise RobotError(f"{name} must have shape {shape}, got {a.shape}")
     return a
+
+
+def _validated(p, R, v, w, p_fixed, R_fixed):
+    """Float arrays of the inputs, or RobotError (see ``evaluate_contact``)."""
+    p, v, w, pf = _arr(p, _V3, "p"), _arr(v, _V3, "v"), _arr(w, _V3, "w"), _arr(p_fixed, _V3, "pf")
+    R, Rf = _arr(R, _M3, "R"), _arr(R_fixed, _M3, "R_fixed")
+    bad = check_inputs(p, R, v, w, pf, Rf)  # sum finite, max |R^T R - I|, |Rr^T Rr - I| <= 1e-6
+    if bad == 1:
+        raise RobotError("contact inputs must be finite")
+    if bad:
+        raise RobotError("R and R_fixed must be rotation matrices (orthonormal to 1e-6)")
+    return p, R, v, w, pf, Rf
+
+
+def evaluate_contact(model: ContactModel, p, R, v, w, p_fixed, R_fixed) -> ContactResult:
+    """Wrench the fixed segment (pins + face) exerts ON the movable segment.
+
+    Args:
+        model: geometry, parameters and precomputed constants.
+        p, R: movable face frame in world: origin [m] (3,), rotation (3, 3).
+        v, w: velocity of the movable face origin [m/s] and angular velocity [rad/s], world.
+        p_fixed, R_fixed: fixed face frame in world (static: the fixed body does not move).
+
+    Returns:
+        ContactResult; force [N] and torque [N*m] about the movable face centre, world axes.
+
+    Raises:
+        RobotError: wrong shapes, non-finite values, or R / R_fixed not orthonormal to 1e-6.
+    """
+    return model.evaluate(p, R, v, w, p_fixed, R_fixed, check=True)
+
+
+# numpy reference: the vectorised implementation the kernel replaced, kept as the oracle of
+# tests/robot/test_contact_kernel.py and the baseline of benchmarks/contact.py
 
 
 def _free(n, depth, engaged, gap, params) -> ContactResult:
@@ -288,34 +360,9 @@ def _free(n, depth, engaged, gap, params) -> ContactResult:
     )
 
 
-def evaluate_contact(model: ContactModel, p, R, v, w, p_fixed, R_fixed) -> ContactResult:
-    """Wrench the fixed segment (pins + face) exerts ON the movable segment.
-
-    Args:
-        model: geometry, parameters and precomputed constants.
-        p, R: movable face frame in world: origin [m] (3,), rotation (3, 3).
-        v, w: velocity of the movable face origin [m/s] and angular velocity [rad/s], world.
-        p_fixed, R_fixed: fixed face frame in world (static: the fixed body does not move).
-
-    Returns:
-        ContactResult; force [N] and torque [N*m] about the movable face centre, world axes.
-
-    Raises:
-        RobotError: wrong shapes, non-finite values, or R / R_fixed not orthonormal to 1e-6.
-    """
-    p, v, w, pf = (_arr(x, (3,), n) for x, n in ((p, "p"), (v, "v"), (w, "w"), (p_fixed, "pf")))
-    R, Rf = _arr(R, (3, 3), "R"), _arr(R_fixed, (3, 3), "R_fixed")
-    if not math.isfinite(float(np.concatenate((p, v, w, pf, R.ravel(), Rf.ravel())).sum())):
-        raise RobotError("contact inputs must be finite")
-    Rr = R.T @ Rf  # fixed axes in movable coordinates
-    err = np.abs(np.concatenate((R.T @ R, Rr.T @ Rr)) - _EYE2).max()
-    if err > 1e-6:
-        raise RobotError("R and R_fixed must be rotation matrices (orthonormal to 1e-6)")
-    return _evaluate(model, p, R, v, w, pf, Rf)
-
-
-def _evaluate(model: ContactModel, p, R, v, w, pf, Rf) -> ContactResult:
-    """:func:`evaluate_contact` for checked float arrays (no validation)."""
+def _evaluate_numpy(model: ContactModel, p, R, v, w, pf, Rf) -> ContactResult:
+    """Reference numpy implementation of ``ContactModel.evaluate`` (checked float arrays,
+    no validation; tests and benchmarks only)."""
     C, cp = model._c, model.params
     n = C["n"]
     RT = R.T
