@@ -50,7 +50,7 @@ from app.safety import (
     gate_violation,
     hold_forces,
     hold_lengths,
-    state_violation,
+    substep_violation,
 )
 from app.scenarios import Scenario, ScenarioError, make
 from app.tuning import GAIN_RAMP_TICKS, blended_admittance, merged_admittance
@@ -550,7 +550,7 @@ class DockingLoop:
         """
         lim = self.gate_limits
         if self._safe_hold is None:
-            bad = state_violation(lim, x, x_dot) or gate_violation(lim, _ZERO6, l_d, ld_dot)
+            bad = substep_violation(lim, x, x_dot, None, l_d, ld_dot)
             if bad is None:
                 u = self._motion_step(
                     self.motion, x, x_dot, l_d, ld_dot, ref, dyn, self.config.plant_dt

@@ -4,7 +4,10 @@
   hardware): all numbers finite; the commanded leg lengths inside the stroke with a margin; the
   commanded leg rates inside ``max_leg_speed``; the forces inside ``max_leg_force``. A
   violation is a named fault; the loop then holds. :func:`state_violation` does the same for
-  the measured leg lengths and rates (a leg driven to its end-stop within the force limit).
+  the measured leg lengths and rates (a leg driven to its end-stop within the force limit);
+  :func:`substep_violation` does both (state, reference, optionally forces) in one call. All
+  three first try a compiled (numba) all-inside test that can only answer "no fault"; anything
+  else goes to the plain numpy definitions, which name the fault.
 - :func:`hold_forces` is the last-resort servo hold in leg space: gravity feed-forward plus a
   critically damped PD toward leg lengths clipped into the stroke, saturated at the force limit.
   It is finite whenever the measured state is, so a hold never commands zero force (the
@@ -18,9 +21,11 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit, types
 
 from robot.geometry import StewartGeometry
 
@@ -70,34 +75,127 @@ class SafetyParams:
 
 @dataclass(frozen=True, eq=False)
 class GateLimits:
-    """The numbers the output gate compares against, for one geometry (SI)."""
+    """The numbers the output gate compares against, for one geometry (SI).
+
+    ``length_min`` / ``length_max`` are stored as read-only float copies (when they convert),
+    so the fast-path bounds derived from them once here can never go stale.
+    """
 
     length_min: np.ndarray  # (6,) [m]
     length_max: np.ndarray  # (6,) [m]
     max_force: float  # [N]
     max_speed: float  # [m/s]
 
+    def __post_init__(self) -> None:
+        bounds = None
+        try:
+            lo = np.array(self.length_min, dtype=float)
+            hi = np.array(self.length_max, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            pass  # left as given: the general checks handle (or reject) them on every call
+        else:
+            lo.setflags(write=False)
+            hi.setflags(write=False)
+            object.__setattr__(self, "length_min", lo)
+            object.__setattr__(self, "length_max", hi)
+            bounds = _fast_bounds(lo, hi, self.max_speed, self.max_force)
+        object.__setattr__(self, "_bounds", bounds)
+
     @classmethod
     def for_geometry(cls, geometry: StewartGeometry, params: SafetyParams) -> GateLimits:
         slack = params.stroke_margin * 0.5 * geometry.stroke
         lo = np.asarray(geometry.leg_length_min, dtype=float) + slack
         hi = np.asarray(geometry.leg_length_max, dtype=float) - slack
-        lo.setflags(write=False)
-        hi.setflags(write=False)
         return cls(lo, hi, float(geometry.max_leg_force), float(geometry.max_leg_speed))
 
 
+# -- fast path ------------------------------------------------------------------------------
+# The checks below run three times per 1 ms substep. Each first asks a compiled kernel whether
+# every value is provably inside its limit; only when it is not (a fault, or an input that is
+# not a 1-D float64 array) does the general numpy definition run and name the fault. The fast
+# path therefore can only ever answer None, and only where the general definition does too.
+
+_BIG = 1e300  # fast bounds are clipped into [-_BIG, _BIG]: a value inside is finite, and no
+# sum of up to 30 such values overflows (the general checks test finiteness on sums)
+_ARRAY = types.Array(types.float64, 1, "A", readonly=True)  # also takes writable / C arrays
+
+
+def _fast_bounds(lo, hi, max_speed, max_force) -> np.ndarray | None:
+    """[lo (6), hi (6), v, f] for :func:`_inside`, or None when the limits are not plain
+    numbers with v, f >= 0 (then the general checks decide every call)."""
+    try:
+        v, f = float(max_speed), float(max_force)
+        lo6, hi6 = np.broadcast_to(lo, (6,)), np.broadcast_to(hi, (6,))
+    except (TypeError, ValueError, OverflowError):
+        return None
+    if not (v >= 0.0 and f >= 0.0):
+        return None
+    b = np.empty(14)
+    b[:6] = np.maximum(lo6, -_BIG)  # NaN stays NaN: no value is then inside
+    b[6:12] = np.minimum(hi6, _BIG)
+    b[12], b[13] = min(v, _BIG), min(f, _BIG)
+    b.setflags(write=False)
+    return b
+
+
+def _jit(signature):
+    """numba njit (eager, one signature) with an on-disk cache, or without one if need be."""
+
+    def wrap(fn):
+        try:
+            return njit(signature, cache=True, nogil=True)(fn)
+        except RuntimeError as exc:  # "cannot cache function ...: no locator available"
+            warnings.warn(f"safety kernel not cached ({exc})", stacklevel=2)
+            return njit(signature, cache=False, nogil=True)(fn)
+
+    return wrap
+
+
+@_jit(types.boolean(_ARRAY, _ARRAY, _ARRAY, _ARRAY, _ARRAY, _ARRAY))
+def _inside(bounds, x, x_dot, l_d, ld_dot, u):
+    """True when all five are (6,) and x, l_d in [lo, hi], |x_dot|, |ld_dot| <= v, |u| <= f
+    (``bounds`` from :func:`_fast_bounds`); NaN fails every comparison. Inputs that are not
+    1-D float64 arrays raise TypeError (no other signature is compiled)."""
+    n = 6
+    if x.shape[0] != n or x_dot.shape[0] != n or l_d.shape[0] != n:
+        return False
+    if ld_dot.shape[0] != n or u.shape[0] != n:
+        return False
+    v, f = bounds[12], bounds[13]
+    for i in range(n):
+        lo, hi = bounds[i], bounds[n + i]
+        if not (lo <= x[i] <= hi and lo <= l_d[i] <= hi):
+            return False
+        if not (-v <= x_dot[i] <= v and -v <= ld_dot[i] <= v and -f <= u[i] <= f):
+            return False
+    return True
+
+
+def _all_inside(limits, x, x_dot, l_d, ld_dot, u) -> bool:
+    bounds = getattr(limits, "_bounds", None)
+    if bounds is None:
+        return False
+    try:
+        return _inside(bounds, x, x_dot, l_d, ld_dot, u)
+    except TypeError:  # not 1-D float64 arrays: the general definition decides
+        return False
+
+
+_ZERO6 = np.zeros(6)
+_ZERO6.setflags(write=False)
+
+
+# -- the checks -----------------------------------------------------------------------------
 def _vec6(a) -> np.ndarray | None:
     if type(a) is not np.ndarray or a.dtype != np.float64:
-        a = np.asarray(a, dtype=float)
+        try:
+            a = np.asarray(a, dtype=float)
+        except (TypeError, ValueError, OverflowError):  # e.g. a string, None, a ragged list
+            return None
     return a if a.shape == (6,) else None
 
 
-def gate_violation(limits: GateLimits, u, l_d, ld_dot) -> str | None:
-    """The fault name for the leg command (forces ``u`` [N], lengths ``l_d`` [m], rates
-    ``ld_dot`` [m/s], each (6,)), or None when it may reach the plant.
-
-    Runs twice per 1 ms substep: ndarray methods, no numpy dispatch wrappers."""
+def _gate_violation(limits: GateLimits, u, l_d, ld_dot) -> str | None:
     u, l_d, ld_dot = _vec6(u), _vec6(l_d), _vec6(ld_dot)
     if u is None or l_d is None or ld_dot is None:
         return "gate_non_finite"
@@ -112,9 +210,7 @@ def gate_violation(limits: GateLimits, u, l_d, ld_dot) -> str | None:
     return None
 
 
-def state_violation(limits: GateLimits, x, x_dot) -> str | None:
-    """The fault name for measured leg lengths ``x`` [m] and rates ``x_dot`` [m/s] (6,) past
-    the gated stroke or the speed limit (a leg driven to its end-stop), or None."""
+def _state_violation(limits: GateLimits, x, x_dot) -> str | None:
     x, x_dot = _vec6(x), _vec6(x_dot)
     if x is None or x_dot is None or not math.isfinite(x.sum() + x_dot.sum()):
         return "state_non_finite"
@@ -123,6 +219,45 @@ def state_violation(limits: GateLimits, x, x_dot) -> str | None:
     if abs(x_dot).max() > limits.max_speed:
         return "leg_overspeed"
     return None
+
+
+def gate_violation(limits: GateLimits, u, l_d, ld_dot) -> str | None:
+    """The fault name for the leg command (forces ``u`` [N], lengths ``l_d`` [m], rates
+    ``ld_dot`` [m/s], each (6,)), or None when it may reach the plant.
+
+    First of: "gate_non_finite" (not six numbers each, or a sum of them not finite),
+    "gate_stroke" (a length outside [length_min, length_max]), "gate_speed" (a rate above
+    max_speed), "gate_force" (a force above max_force)."""
+    if _all_inside(limits, l_d, ld_dot, l_d, ld_dot, u):
+        return None
+    return _gate_violation(limits, u, l_d, ld_dot)
+
+
+def state_violation(limits: GateLimits, x, x_dot) -> str | None:
+    """The fault name for measured leg lengths ``x`` [m] and rates ``x_dot`` [m/s] (6,) past
+    the gated stroke or the speed limit (a leg driven to its end-stop), or None.
+
+    First of: "state_non_finite", "leg_end_stop", "leg_overspeed"."""
+    if _all_inside(limits, x, x_dot, x, x_dot, _ZERO6):
+        return None
+    return _state_violation(limits, x, x_dot)
+
+
+def substep_violation(limits: GateLimits, x, x_dot, u, l_d, ld_dot) -> str | None:
+    """Both checks of a substep in one call: the measured legs (``x`` [m], ``x_dot`` [m/s]),
+    the leg reference (``l_d`` [m], ``ld_dot`` [m/s]) and, unless ``u`` is None, the leg
+    forces ``u`` [N]. Exactly::
+
+        state_violation(limits, x, x_dot)
+        or gate_violation(limits, zeros(6), l_d, ld_dot)
+        or (None if u is None else gate_violation(limits, u, l_d, ld_dot))
+    """
+    if _all_inside(limits, x, x_dot, l_d, ld_dot, _ZERO6 if u is None else u):
+        return None
+    bad = _state_violation(limits, x, x_dot) or _gate_violation(limits, _ZERO6, l_d, ld_dot)
+    if bad is None and u is not None:
+        bad = _gate_violation(limits, u, l_d, ld_dot)
+    return bad
 
 
 def hold_lengths(limits: GateLimits, lengths) -> np.ndarray:
