@@ -19,6 +19,10 @@ and the admittance loop goes unstable (measured: with x_e'' fed forward, a hold 
 compliant reaches 660 N of sensed force within 2 s; without it, 0.7 N). Position and rate of
 the offset are smooth and carry the compliant motion; the planned trajectory's acceleration is
 still fed forward.
+
+:func:`leg_reference` runs all of this in one compiled kernel
+(:func:`robot.kinematics_kernel.face_reference`); :func:`leg_reference_numpy` is the same
+computation in numpy through :mod:`robot.kinematics`, kept as its tested reference.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from robot import kinematics_kernel as kk
 from robot.geometry import StewartGeometry
 from robot.kinematics import (
     cross3,
@@ -34,8 +39,11 @@ from robot.kinematics import (
     jacobian_dot,
     pose_to_matrix,
     rpy_rate_matrix,
+    rpy_rate_matrix_dot,
     so3_exp,
 )
+
+_SHAPE6 = (6,)
 
 
 class LegReference(NamedTuple):
@@ -64,13 +72,52 @@ def leg_reference(
     x_e_dot,
     x_e_ddot,
 ) -> LegReference:
-    """Leg references for the planned face motion (6-vectors) plus the admittance offset."""
+    """Leg references for the planned face motion (6-vectors) plus the admittance offset.
+
+    ``face_d`` [m, rad] with its rates ``face_d_dot``, ``face_d_ddot`` (rpy rates), the offset
+    ``x_e`` [m, rad] and its rates, each (6,); RobotError on another shape. Non-finite inputs
+    give non-finite references (gate them with :func:`robot.reachability.check_pose`).
+    Compiled (:func:`robot.kinematics_kernel.face_reference`; ~4 us a call here against ~50 us
+    for :func:`leg_reference_numpy`, which it equals to round-off, see benchmarks/reference.py).
+    The six arrays are views of one fresh buffer.
+    """
+    out = kk.face_reference(
+        kk.geometry_vector(geometry),
+        kk.as_kernel_array(face_d, _SHAPE6, "face_d"),
+        kk.as_kernel_array(face_d_dot, _SHAPE6, "face_d_dot"),
+        kk.as_kernel_array(face_d_ddot, _SHAPE6, "face_d_ddot"),
+        kk.as_kernel_array(x_e, _SHAPE6, "x_e"),
+        kk.as_kernel_array(x_e_dot, _SHAPE6, "x_e_dot"),
+        kk.as_kernel_array(x_e_ddot, _SHAPE6, "x_e_ddot"),
+    )
+    return LegReference(
+        out[kk.REF_P : kk.REF_P + 3],
+        out[kk.REF_R : kk.REF_R + 9].reshape(3, 3),
+        out[kk.REF_FACE : kk.REF_FACE + 6],
+        out[kk.REF_LENGTHS : kk.REF_LENGTHS + 6],
+        out[kk.REF_RATES : kk.REF_RATES + 6],
+        out[kk.REF_ACCELERATIONS : kk.REF_ACCELERATIONS + 6],
+    )
+
+
+def leg_reference_numpy(
+    geometry: StewartGeometry,
+    face_d,
+    face_d_dot,
+    face_d_ddot,
+    x_e,
+    x_e_dot,
+    x_e_ddot,
+) -> LegReference:
+    """:func:`leg_reference` in plain numpy: the reference the compiled path is tested and
+    benchmarked against (~50 us). Math domain errors (ValueError) for infinite angles."""
     p_face, R = compliant_face(face_d, x_e)
     E = rpy_rate_matrix(face_d[3:])
     v_face = face_d_dot[:3] + x_e_dot[:3]
     w = E @ face_d_dot[3:] + x_e_dot[3:]
     a_face = face_d_ddot[:3] + x_e_ddot[:3]
-    w_dot = E @ face_d_ddot[3:] + x_e_ddot[3:]
+    w_dot = E @ face_d_ddot[3:] + rpy_rate_matrix_dot(face_d[3:], face_d_dot[3:]) @ face_d_dot[3:]
+    w_dot = w_dot + x_e_ddot[3:]
     r = R @ geometry.face_in_platform
     p = p_face - r
     w_x_r = cross3(w, r)

@@ -15,9 +15,11 @@ least ``min_inverse_condition``. ``margin`` (in [0, 1)) tightens every limit by 
 1/cond at least ``min_inverse_condition / (1 - margin)``. Limits are compared with 1 nm / 1 nrad
 of slack so a pose computed to round-off exactly at a limit counts as reachable.
 
-Cost: ~15-25 us for a new pose (most of it the 6 x 6 SVD of the conditioning); the
-margin-independent numbers of the last pose are kept, so checking the same pose again (e.g.
-with another margin) costs ~5 us. The result's arrays are read-only.
+:func:`check_pose` computes the margin-independent numbers of a pose in one compiled kernel
+(:func:`robot.kinematics_kernel.pose_measures`, most of it the 6 x 6 SVD of the conditioning)
+and keeps those of the last pose, so checking the same pose again (e.g. with another margin)
+skips the kernel. :func:`check_pose_numpy` is the same check through :mod:`robot.kinematics`
+in numpy, kept as its tested reference. The result's arrays are read-only.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robot import kinematics_kernel as kk
 from robot.errors import RobotError, UnreachablePoseError
 from robot.geometry import StewartGeometry
 from robot.kinematics import (
@@ -44,6 +47,13 @@ _NAN6 = np.full(6, np.nan)
 _NAN6.setflags(write=False)
 _I3 = np.eye(3)
 _I3.setflags(write=False)
+# views into the packed measures of robot.kinematics_kernel.pose_measures
+_LENGTHS = slice(kk.MEAS_LENGTHS, kk.MEAS_LENGTHS + 6)
+_USAGE = slice(kk.MEAS_USAGE, kk.MEAS_USAGE + 6)
+_ANGLES = slice(kk.MEAS_ANGLES, kk.MEAS_ANGLES + 12)
+_UNIVERSAL = slice(kk.MEAS_ANGLES, kk.MEAS_ANGLES + 6)
+_SPHERICAL = slice(kk.MEAS_ANGLES + 6, kk.MEAS_ANGLES + 12)
+_SCALARS = slice(kk.MEAS_WORST_USAGE, kk.MEAS_SIZE)  # usage, ortho, 1/cond, finite, maxima
 _LIMITS: dict = {}  # (id(geometry), margin) -> (geometry, limits); see robot.kinematics._CACHE
 
 
@@ -71,7 +81,8 @@ class Reachability:
 
 
 def _limits(geometry: StewartGeometry, margin: float):
-    """(keep, stroke-usage bound, angle bounds (12,) [rad], 1/cond bound) for ``margin``."""
+    """(keep, stroke-usage bound, angle bounds (12,) [rad], 1/cond bound, universal and
+    spherical angle bounds [rad]) for ``margin``."""
     if not (isinstance(margin, int | float) and 0.0 <= margin < 1.0):
         raise RobotError(f"margin must be in [0, 1), got {margin!r}")
     entry = _LIMITS.get((id(geometry), margin))
@@ -86,24 +97,74 @@ def _limits(geometry: StewartGeometry, margin: float):
 
 def _compute_limits(geometry: StewartGeometry, margin: float):
     keep = 1.0 - margin
-    angle_limits = np.repeat(
-        [
-            keep * math.radians(geometry.universal_limit_deg) + _SLACK,
-            keep * math.radians(geometry.spherical_limit_deg) + _SLACK,
-        ],
-        6,
-    )
+    universal = keep * math.radians(geometry.universal_limit_deg) + _SLACK
+    spherical = keep * math.radians(geometry.spherical_limit_deg) + _SLACK
+    angle_limits = np.repeat([universal, spherical], 6)
     angle_limits.setflags(write=False)
     usage_limit = keep + _SLACK / (0.5 * geometry.stroke)
-    return keep, usage_limit, angle_limits, geometry.min_inverse_condition / keep
+    min_ic = geometry.min_inverse_condition / keep
+    return keep, usage_limit, angle_limits, min_ic, universal, spherical
 
 
 def check_pose(geometry: StewartGeometry, p, R, margin: float = 0.0) -> Reachability:
     """Whether the platform pose (p [m], R) is reachable; see the module docstring.
 
-    A non-finite pose is refused ("non-finite pose") with NaN per-leg numbers.
+    A non-finite pose is refused ("non-finite pose") with NaN per-leg numbers. RobotError for
+    p not (3,), R not (3, 3) or a margin outside [0, 1). Compiled: ~9 us for a new pose here
+    (~5 us the kernel, mostly the SVD), ~3 us for the last pose again, against ~35 us for
+    :func:`check_pose_numpy`, which it equals to round-off (benchmarks/reference.py).
     """
-    keep, usage_limit, angle_limits, min_ic = _limits(geometry, margin)
+    keep, usage_limit, angle_limits, min_ic, universal, spherical = _limits(geometry, margin)
+    p = np.asarray(p, dtype=float)
+    R = np.asarray(R, dtype=float)
+    if p.shape != (3,) or R.shape != (3, 3):
+        raise RobotError(f"need p (3,) and R (3, 3), got {p.shape} and {R.shape}")
+    m = _kernel_measures(kk.geometry_vector(geometry), p, R)
+    worst_usage, ortho, ic, finite, max_universal, max_spherical = m[_SCALARS].tolist()
+    if finite == 0.0:
+        return Reachability(False, ("non-finite pose",), _NAN6, _NAN6, _NAN6, _NAN6, 0.0)
+    ok = (
+        worst_usage <= usage_limit
+        and max_universal <= universal
+        and max_spherical <= spherical
+        and ic >= min_ic
+        and ortho <= _ORTHO_TOL
+    )
+    lengths, usage = m[_LENGTHS], m[_USAGE]
+    reasons: tuple[str, ...] = ()
+    if not ok:
+        c = _constants(geometry)
+        args = (m[_ANGLES], ic, ortho, keep, usage_limit, angle_limits, min_ic)
+        reasons = _reasons(c, lengths, usage, *args)
+    return Reachability(ok, reasons, lengths, usage, m[_UNIVERSAL], m[_SPHERICAL], ic)
+
+
+# the packed measures (read-only) of the last pose checked, keyed by geometry vector, p, R
+_LAST_KERNEL: tuple = (None, b"", b"", None)
+
+
+def _kernel_measures(geo: np.ndarray, p: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """:func:`robot.kinematics_kernel.pose_measures` of float arrays p (3,), R (3, 3), cached
+    for the last pose (replaced whole: thread-safe under the GIL)."""
+    global _LAST_KERNEL
+    key_p, key_R = p.tobytes(), R.tobytes()
+    last_geo, last_p, last_R, last_m = _LAST_KERNEL
+    if last_geo is geo and last_p == key_p and last_R == key_R:
+        return last_m
+    if not p.flags.carray:
+        p = np.array(p, order="C")
+    if not R.flags.carray:
+        R = np.array(R, order="C")
+    m = kk.pose_measures(geo, p, R)
+    m.flags.writeable = False
+    _LAST_KERNEL = (geo, key_p, key_R, m)
+    return m
+
+
+def check_pose_numpy(geometry: StewartGeometry, p, R, margin: float = 0.0) -> Reachability:
+    """:func:`check_pose` in numpy through :mod:`robot.kinematics`: the reference the compiled
+    path is tested and benchmarked against."""
+    keep, usage_limit, angle_limits, min_ic, _, _ = _limits(geometry, margin)
     p = np.asarray(p, dtype=float)
     R = np.asarray(R, dtype=float)
     if p.shape != (3,) or R.shape != (3, 3):
