@@ -227,6 +227,21 @@ def rpy_rate_matrix(rpy) -> np.ndarray:
     return np.array([[cb * cc, -sc, 0.0], [cb * sc, cc, 0.0], [-sb, 0.0, 1.0]])
 
 
+def rpy_rate_matrix_dot(rpy, rpy_dot) -> np.ndarray:
+    """dE/dt (3, 3) of :func:`rpy_rate_matrix` along rpy' = ``rpy_dot``: the world angular
+    acceleration is w' = E rpy'' + E' rpy'."""
+    _, b, c = _vec(rpy, "rpy").tolist()
+    _, bd, cd = _vec(rpy_dot, "rpy_dot").tolist()
+    cb, sb, cc, sc = math.cos(b), math.sin(b), math.cos(c), math.sin(c)
+    return np.array(
+        [
+            [-sb * cc * bd - cb * sc * cd, -cc * cd, 0.0],
+            [-sb * sc * bd + cb * cc * cd, -sc * cd, 0.0],
+            [-cb * bd, 0.0, 0.0],
+        ]
+    )
+
+
 # -- inverse kinematics and its derivatives ----------------------------------------------------
 def leg_vectors(geometry: StewartGeometry, p, R) -> np.ndarray:
     """Vectors from each base joint to its platform joint, world frame, shape (6, 3) [m]."""
