@@ -30,15 +30,19 @@ Poses and twists (:meth:`StewartPlant.platform_pose`, ``face_pose``, ``face_twis
 computed once per state and returned as read-only arrays; the step reuses the pose for the
 external wrench and :meth:`StewartPlant.load_motion` that of the state the step started from.
 
-Measured (benchmarks/plant.py): ~30 us per step (~12-15 us of it in ``constraintDynamics``);
-60 s of leg-PD motion at ~27 simulated s per wall s with a loop residual ~6e-8 m.
+The step's own arithmetic (saturation, friction, end-stops, the face wrench reduced to the
+platform joint; the pose and twist of each new state) runs in two compiled kernels
+(robot/plant_kernel.py) around the two Pinocchio calls.
+
+Measured (benchmarks/plant.py): ~25 us per step (~11 us of it in ``constraintDynamics``);
+60 s of leg-PD motion at ~37 simulated s per wall s with a loop residual ~6e-8 m.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -47,7 +51,7 @@ from robot.errors import PlantDivergedError, RobotError
 from robot.geometry import StewartGeometry
 from robot.kinematics import jacobian
 from robot.pin_model import N_LEGS, ChainModel
-from robot.plant_kernel import generalized_forces, state_frames
+from robot.plant_kernel import all_finite, generalized_forces, state_frames
 from robot.plant_params import PayloadSpec, SimulationParams, TruePlantParams
 from robot.reachability import require_reachable
 
@@ -96,9 +100,8 @@ _ZERO6 = _frozen(np.zeros(6))
 _NO_CONTACT = _frozen(np.zeros(6, dtype=bool))
 
 
-@dataclass(frozen=True)
-class PlantSnapshot:
-    """The full plant state (arrays read-only).
+class PlantSnapshot(NamedTuple):
+    """The full plant state (arrays read-only; a tuple: cheap to make once per step).
 
     Attributes:
         step_count: steps since the last reset; time = step_count * dt.
@@ -117,12 +120,12 @@ class PlantSnapshot:
     prev_q: np.ndarray
     prev_v: np.ndarray
     ddq: np.ndarray
-    leg_forces_applied: np.ndarray = field(default_factory=lambda: _ZERO6)
-    friction_forces: np.ndarray = field(default_factory=lambda: _ZERO6)
-    end_stop_forces: np.ndarray = field(default_factory=lambda: _ZERO6)
-    end_stop_contact: np.ndarray = field(default_factory=lambda: _NO_CONTACT)
-    face_wrench_world: np.ndarray = field(default_factory=lambda: _ZERO6)
-    constraint_forces: np.ndarray = field(default_factory=lambda: _frozen(np.zeros(18)))
+    leg_forces_applied: np.ndarray = _ZERO6
+    friction_forces: np.ndarray = _ZERO6
+    end_stop_forces: np.ndarray = _ZERO6
+    end_stop_contact: np.ndarray = _NO_CONTACT
+    face_wrench_world: np.ndarray = _ZERO6
+    constraint_forces: np.ndarray = _frozen(np.zeros(18))
 
 
 @dataclass(frozen=True)
@@ -196,7 +199,7 @@ class StewartPlant:
         stride = int(iq[1] - iq[0])
         if not (np.all(np.diff(iq) == stride) and np.all(np.diff(iv) == stride)):
             raise RobotError("prismatic joints are not evenly spaced in q and v")
-        self._layout = np.array([c.model.nv, iq[0], iv[0], stride, c.idx.ff_q, c.idx.ff_v])
+        self._layout = np.array([iq[0], iv[0], stride, c.idx.ff_q, c.idx.ff_v])
         self._limits = np.array(
             [
                 self.params.force_limit(self.geometry),
@@ -230,6 +233,17 @@ class StewartPlant:
         self._checkpoint: PlantSnapshot
         p, R = pose if pose is not None else (self.geometry.home_position, np.eye(3))
         self.reset(p, R)
+        self._warm_kernels()
+
+    def _warm_kernels(self) -> None:
+        """Compile (or load from numba's cache) the step kernels now rather than in the first
+        step: ~1 s cold, ~0.1 s cached, which a paced loop would read as overruns."""
+        st = self._state
+        args = (self._layout, self._limits, self._R0, self._face_in_platform)
+        for wrench in (_ZERO6, np.zeros(6)):  # the read-only default and a caller's array
+            out = (np.zeros(self._nv), np.empty((3, 6)), np.zeros(6, dtype=bool))
+            generalized_forces(np.zeros(6), wrench, st.q, st.v, *args, *out)
+        self._state_frames()
 
     # -- state ---------------------------------------------------------------------------------
     def reset(self, p, R, v_origin=None, w=None) -> None:
@@ -270,26 +284,28 @@ class StewartPlant:
         world axes (default none). Non-finite input raises RobotError, state unchanged."""
         f_cmd = np.asarray(leg_forces, dtype=float)
         wrench = _ZERO6 if face_wrench_world is None else np.asarray(face_wrench_world, float)
-        if (
-            f_cmd.shape != (N_LEGS,)
-            or wrench.shape != (6,)
-            or not math.isfinite(f_cmd.sum() + wrench.sum())  # NaN/inf: the sum is non-finite
-        ):
+        if f_cmd.shape != (N_LEGS,) or wrench.shape != (6,):
             _input(leg_forces, N_LEGS, "leg_forces")  # raises with the reason
             _input(face_wrench_world, 6, "wrench")
         st = self._state
         c = self._chain
         q, v = st.q, st.v
-        tau, legs, contact = generalized_forces(
-            f_cmd, wrench, q, v, self._layout, self._limits, self._R0, self._face_in_platform
-        )
+        tau, legs, contact = np.zeros(self._nv), np.empty((3, 6)), np.zeros(6, dtype=bool)
+        finite = generalized_forces(
+            f_cmd, wrench, q, v, self._layout, self._limits, self._R0, self._face_in_platform,
+            tau, legs, contact,
+        )  # fmt: skip
+        if not finite:  # NaN/inf in the command or the wrench: nothing changed
+            _input(leg_forces, N_LEGS, "leg_forces")  # raises with the reason
+            _input(face_wrench_world, 6, "wrench")
+            raise RobotError("leg_forces and wrench must be finite")  # (not reached)
         legs.setflags(write=False)  # rows: actuator, friction, end-stop (read-only views)
         f_act, f_fric, f_stop = legs
         ddq = pin.constraintDynamics(c.model, c.data, q, v, tau, c.cms, c.cds, self._prox)
         dt = self._dt
         v_new = v + ddq * dt
         q_new = pin.integrate(c.model, q, v_new * dt)
-        if not math.isfinite(q_new.sum() + v_new.sum()):
+        if not all_finite(q_new, v_new):
             raise PlantDivergedError(f"plant state went non-finite at t = {self.time:.4f} s")
         _readonly(q_new, v_new, ddq, contact)
         new = PlantSnapshot(
@@ -324,7 +340,7 @@ class StewartPlant:
             )
         if residual > self.sim.projection_tolerance:
             q_closed.setflags(write=False)
-            new = dataclasses.replace(new, q=q_closed)
+            new = new._replace(q=q_closed)
         self._checkpoint = new
         return new
 
@@ -400,8 +416,9 @@ class StewartPlant:
 
     def _frames_of(self, st: PlantSnapshot) -> _StateFrames:
         fr = _StateFrames(st)
-        rows = state_frames(
-            st.q, st.v, self._ff_q, self._ff_v, self._R0, self._p0, self._face_in_platform
+        rows = np.empty((9, 3))
+        state_frames(
+            st.q, st.v, self._ff_q, self._ff_v, self._R0, self._p0, self._face_in_platform, rows
         )
         rows.setflags(write=False)  # the views below are read-only too
         p, R, v, w, p_face, offset, v_face = rows[0], rows[1:4], *rows[4:]

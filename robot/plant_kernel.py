@@ -16,8 +16,8 @@ Two kernels on plain float arrays, around the Pinocchio calls (``constraintDynam
   the result equals ``placement * XYZQUATToSE3(q)`` to round-off.
 
 The formulas are the plant's own; tests/robot/test_plant_kernel.py compares both kernels with
-the NumPy/Pinocchio expressions they replace. One call costs ~1 us, against ~12 us for the same
-arithmetic as NumPy calls on (6,) arrays (benchmarks/plant.py).
+the NumPy/Pinocchio expressions they replace. One call costs ~1.5 us (most of it numba's
+argument dispatch), against ~12 us for the same arithmetic as NumPy calls on (6,) arrays.
 """
 
 from __future__ import annotations
@@ -65,23 +65,27 @@ def generalized_forces(
     limits: np.ndarray,
     R0: np.ndarray,
     face: np.ndarray,
-):
-    """(tau (nv,), leg forces (3, 6) [N], end-stop contact (6,) bool).
-
-    Rows of the leg forces: actuator (saturated), friction, end-stop; positive extends. (One
-    array instead of three: each array a kernel returns costs ~0.35 us of boxing.)
+    tau: np.ndarray,
+    legs: np.ndarray,
+    contact: np.ndarray,
+) -> bool:
+    """Fill tau (nv,) (zeros on entry), the leg forces (3, 6) [N] and the end-stop contact
+    flags (6,) bool (False on entry); rows of the leg forces: actuator (saturated), friction,
+    end-stop, positive extends. (Outputs are passed in: an array a kernel returns costs
+    ~0.5 us of boxing.) Returns False, the outputs then meaningless, when ``f_cmd`` or
+    ``wrench`` holds a NaN or an infinity.
 
     Args:
         f_cmd: commanded leg forces (6,) [N], positive extends.
         wrench: external wrench ON the movable segment at the face centre, world (6,) [N, N*m].
         q, v: configuration (nq,) and velocity (nv,) of the tree.
-        layout: int64 [nv, first prismatic q, first prismatic v, prismatic stride, ff_q, ff_v].
+        layout: int64 [first prismatic q, first prismatic v, prismatic stride, ff_q, ff_v].
         limits: [force limit N, viscous N*s/m, Coulomb N, v_eps m/s, half stroke m,
             end-stop stiffness N/m, end-stop damping N*s/m].
         R0: rotation of the platform joint placement (3, 3).
         face: end-face centre in platform axes (3,) [m].
     """
-    nv, iq, iv, step, ff_q, ff_v = layout[0], layout[1], layout[2], layout[3], layout[4], layout[5]
+    iq, iv, step, ff_q, ff_v = layout[0], layout[1], layout[2], layout[3], layout[4]
     f_lim, visc, coul, v_eps, h, k_stop, c_stop = (
         limits[0],
         limits[1],
@@ -91,15 +95,16 @@ def generalized_forces(
         limits[5],
         limits[6],
     )
-    tau = np.zeros(nv)
-    legs = np.zeros((3, 6))
+    for i in range(6):
+        if not (math.isfinite(f_cmd[i]) and math.isfinite(wrench[i])):
+            return False
     f_act, f_fric, f_stop = legs[0], legs[1], legs[2]
-    contact = np.zeros(6, dtype=np.bool_)
     for i in range(6):
         rate = v[iv + i * step]
         stroke = q[iq + i * step]
         f_act[i] = min(max(f_cmd[i], -f_lim), f_lim)
         f_fric[i] = -visc * rate - coul * math.tanh(rate / v_eps)
+        f_stop[i] = 0.0
         if stroke < -h:  # below the lower stop: push out, never pull in
             f_stop[i] = max(-k_stop * (stroke + h) - c_stop * rate, 0.0)
             contact[i] = True
@@ -127,7 +132,19 @@ def generalized_forces(
         tau[ff_v + 3] = t0 + (r1 * f2 - r2 * f1)
         tau[ff_v + 4] = t1 + (r2 * f0 - r0 * f2)
         tau[ff_v + 5] = t2 + (r0 * f1 - r1 * f0)
-    return tau, legs, contact
+    return True
+
+
+@njit(cache=True, nogil=True)
+def all_finite(a: np.ndarray, b: np.ndarray) -> bool:
+    """No NaN or infinity in ``a`` or ``b``."""
+    for x in a:
+        if not math.isfinite(x):
+            return False
+    for x in b:
+        if not math.isfinite(x):
+            return False
+    return True
 
 
 @njit(cache=True, nogil=True)
@@ -139,14 +156,14 @@ def state_frames(
     R0: np.ndarray,
     p0: np.ndarray,
     face: np.ndarray,
-):
-    """Rows (9, 3), world axes: p, R (3 rows), v_origin, w, p_face, face offset R r, v_face
-    of the platform and its end face (one array: the caller takes views).
+    out: np.ndarray,
+) -> None:
+    """Fill ``out`` (9, 3), world axes, rows: p, R (3 rows), v_origin, w, p_face, face offset
+    R r, v_face of the platform and its end face (one array: the caller takes views).
 
     ``p0``, ``R0``: the platform joint placement; ``face``: the face centre in platform axes.
     ``v_face = v_origin + w x (R r)``.
     """
-    out = np.empty((9, 3))
     R = platform_rotation(q, ff_q, R0)
     out[1:4] = R
     out[0] = p0 + R0 @ q[ff_q : ff_q + 3]
@@ -160,7 +177,12 @@ def state_frames(
     out[8, 0] = v_lin[0] + (w[1] * offset[2] - w[2] * offset[1])
     out[8, 1] = v_lin[1] + (w[2] * offset[0] - w[0] * offset[2])
     out[8, 2] = v_lin[2] + (w[0] * offset[1] - w[1] * offset[0])
-    return out
 
 
-__all__ = ["generalized_forces", "platform_rotation", "quaternion_matrix", "state_frames"]
+__all__ = [
+    "all_finite",
+    "generalized_forces",
+    "platform_rotation",
+    "quaternion_matrix",
+    "state_frames",
+]

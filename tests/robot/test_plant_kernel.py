@@ -6,9 +6,29 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from robot.errors import RobotError
 from robot.plant import StewartPlant
-from robot.plant_kernel import generalized_forces, quaternion_matrix, state_frames
+from robot.plant_kernel import all_finite, generalized_forces, quaternion_matrix, state_frames
 from robot.plant_params import EndStopParams, FrictionParams
+
+
+def _forces(plant, f_cmd, wrench, q, v, limits=None):
+    """(tau, (actuator, friction, end-stop), contact) from the kernel."""
+    out = (np.zeros(plant.chain.model.nv), np.empty((3, 6)), np.zeros(6, dtype=bool))
+    limits = plant._limits if limits is None else limits
+    generalized_forces(
+        f_cmd, wrench, q, v, plant._layout, limits, plant._R0, plant._face_in_platform, *out
+    )
+    return out
+
+
+def _frames(plant, q, v):
+    c = plant.chain
+    rows = np.empty((9, 3))
+    state_frames(
+        q, v, c.idx.ff_q, c.idx.ff_v, plant._R0, plant._p0, plant.geometry.face_in_platform, rows
+    )
+    return rows
 
 
 @pytest.fixture(scope="module")
@@ -60,9 +80,7 @@ def test_generalized_forces_match_the_parameter_formulas(plant):
         q, v = _random_state(plant, rng)
         f_cmd = rng.uniform(-3000.0, 3000.0, 6)  # beyond the force limit on some legs
         wrench = rng.standard_normal(6) * 50.0
-        got = generalized_forces(
-            f_cmd, wrench, q, v, plant._layout, plant._limits, plant._R0, plant._face_in_platform
-        )
+        got = _forces(plant, f_cmd, wrench, q, v)
         ref = _reference_tau(plant, f_cmd, wrench, q, v)
         tau, (f_act, f_fric, f_stop), contact = got
         for g, r in zip((tau, f_act, f_fric, f_stop), ref[:4], strict=True):
@@ -76,10 +94,7 @@ def test_generalized_forces_match_the_parameter_formulas(plant):
 def test_zero_wrench_leaves_the_platform_unforced(plant):
     rng = np.random.default_rng(3)
     q, v = _random_state(plant, rng)
-    tau = generalized_forces(
-        np.zeros(6), np.zeros(6), q, v, plant._layout, plant._limits, plant._R0,
-        plant._face_in_platform,
-    )[0]  # fmt: skip
+    tau = _forces(plant, np.zeros(6), np.zeros(6), q, v)[0]
     f = plant.chain.idx.ff_v
     np.testing.assert_array_equal(tau[f : f + 6], 0.0)
 
@@ -91,9 +106,7 @@ def test_no_friction_and_no_stop_inside_the_stroke():
     limits[1:3] = 0.0  # viscous, Coulomb
     q, v = plant.q.copy(), np.full(plant.chain.model.nv, 0.3)
     f_cmd = np.array([100.0, -200.0, 5000.0, -5000.0, 0.0, 1.0])
-    tau, (f_act, f_fric, f_stop), contact = generalized_forces(
-        f_cmd, np.zeros(6), q, v, plant._layout, limits, plant._R0, plant._face_in_platform
-    )
+    tau, (f_act, f_fric, f_stop), contact = _forces(plant, f_cmd, np.zeros(6), q, v, limits)
     lim = plant.params.force_limit(plant.geometry)
     np.testing.assert_array_equal(f_act, np.clip(f_cmd, -lim, lim))
     np.testing.assert_array_equal(f_fric, 0.0)
@@ -119,7 +132,7 @@ def test_state_frames_match_pinocchio_kinematics(plant):
     face = plant.geometry.face_in_platform
     for _ in range(100):
         q, v = _random_state(plant, rng)
-        rows = state_frames(q, v, c.idx.ff_q, c.idx.ff_v, plant._R0, plant._p0, face)
+        rows = _frames(plant, q, v)
         p, R, v_o, w, p_face, offset, v_face = rows[0], rows[1:4], *rows[4:]
         pin.forwardKinematics(c.model, c.data, q, v)
         oMp = c.data.oMi[c.idx.platform_joint]
@@ -143,8 +156,25 @@ def test_friction_kernel_formula_is_the_parameter_class():
     rates = np.array([-1.0, -2e-3, -1e-6, 0.0, 2e-3, 0.5])
     q, v = plant.q.copy(), np.zeros(plant.chain.model.nv)
     v[plant.chain.idx.prismatic_v] = rates
-    f_fric = generalized_forces(
-        np.zeros(6), np.zeros(6), q, v, plant._layout, plant._limits, plant._R0,
-        plant._face_in_platform,
-    )[1][1]  # fmt: skip
+    f_fric = _forces(plant, np.zeros(6), np.zeros(6), q, v)[1][1]
     np.testing.assert_allclose(f_fric, fr.forces(rates), rtol=1e-15, atol=1e-15)
+
+
+def test_all_finite_finds_any_nan_or_infinity():
+    a, b = np.zeros(25), np.full(24, 1e308)
+    assert all_finite(a, b)
+    for bad in (np.nan, np.inf, -np.inf):
+        for arr in (a, b):
+            for i in (0, 7, arr.size - 1):
+                x = arr.copy()
+                x[i] = bad
+                assert not all_finite(x, b) if arr is a else not all_finite(a, x)
+
+
+def test_non_finite_command_is_refused_and_changes_nothing():
+    plant = StewartPlant()
+    before = plant.snapshot()
+    for f, w in ((np.r_[np.nan, np.zeros(5)], None), (np.zeros(6), np.r_[np.zeros(5), np.inf])):
+        with pytest.raises(RobotError, match="finite"):
+            plant.step(f, w)
+        assert plant.snapshot() is before
