@@ -179,9 +179,18 @@ class ServerGuard:
             start, count = now, 0
         count += 1
         self._windows[client_id] = (start, count)
-        if len(self._windows) > 1024:  # forget clients that went quiet
+        if len(self._windows) > 1024:  # backstop: forget clients that went quiet
             self._windows = {k: v for k, v in self._windows.items() if now - v[0] < 2.0}
         return count <= self.max_rate
+
+    def forget(self, client_id: int) -> None:
+        """Drop the rate window of a connection that closed (else one entry per client)."""
+        self._windows.pop(client_id, None)
+
+    @property
+    def tracked_clients(self) -> int:
+        """How many connections have a rate window now."""
+        return len(self._windows)
 
 
 def _restore(server, client, message) -> None:
@@ -244,6 +253,8 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
             guard.malformed += 1
 
     ws._handle_incoming_message = gated_incoming
+    # every connection, also one that never became a full client (no camera message)
+    ws.on_client_disconnect(lambda connection: guard.forget(connection.client_id))
 
     buffer = ws._broadcast_buffer
     inner_windows = buffer.window_generator

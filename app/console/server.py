@@ -27,10 +27,11 @@ import numpy as np
 from app.console.access import TOKEN_REFUSAL, ControlLease, TokenGate, guard_server, token_url
 from app.console.panels import ControlPanel, client_name
 from app.console.plots import LivePlots
+from app.console.pool import POOL_WORKERS, warm_pool
 from app.console.scene import ConsoleScene, wxyz_to_matrix
 from app.console.specs import DragSpring
 from app.console.status import StatusLine
-from app.heap import TRIM_PERIOD_S, trim_heap
+from app.heap import HeapKeeper
 from app.messages import Command, Snapshot
 from robot.geometry import StewartGeometry
 from robot.kinematics import pose_to_matrix
@@ -124,6 +125,10 @@ class Console:
         self.scene.drag_handle.on_update(self._on_drag)
         server.on_client_disconnect(self._on_disconnect)
         server.on_client_connect(self._on_connect)
+        # app/heap.py: what a closed connection leaves in reference cycles is collected at the
+        # next upkeep; counted for every connection, also one that never became a full client
+        self.heap = HeapKeeper()
+        server._websock_server.on_client_disconnect(self.heap.note_disconnect)
         self._frame = 0
         self._last_snapshot: Snapshot | None = None
         self._fixed_key = None
@@ -237,12 +242,9 @@ class Console:
 
     def _loop(self) -> None:
         next_t = time.perf_counter()
-        next_trim = next_t + TRIM_PERIOD_S
         while not self._stop.is_set():
-            if time.perf_counter() >= next_trim:  # app/heap.py: keeps the soak flat
-                trim_heap()
-                next_trim += TRIM_PERIOD_S
             try:
+                self.heap.maintain(time.perf_counter())  # acts every heap.period_s
                 self.update()
             except Exception:  # a console frame must never take the runtime down
                 self.frame_errors += 1
@@ -255,7 +257,11 @@ class Console:
             self._stop.wait(max(delay, 0.0))
 
     def start(self) -> Console:
+        """Start the frame loop; first size viser's callback pool (app/console/pool.py) and
+        freeze the objects alive now out of the garbage collector's way (app/heap.py)."""
         if self._thread is None:
+            warm_pool(self.server._thread_executor, POOL_WORKERS)
+            self.heap.start()
             self._stop.clear()
             self._thread = threading.Thread(target=self._loop, name="console-frames", daemon=True)
             self._thread.start()
@@ -266,6 +272,7 @@ class Console:
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
+        self.heap.stop()
 
 
 def make_server(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *, verbose: bool = False):
