@@ -109,10 +109,13 @@ class DockingLoop:
             self.cell.segments, force_limit=self.config.collision_limit
         )
         self.fixed_face = self.cell.fixed_face()
-        # compile (or load from numba's cache) the contact kernel now, not in the first tick,
-        # with the argument kinds of _substeps: a paced loop would read the delay as overruns
+        # compile (or load from numba's cache) the contact, leg-reference and reachability
+        # kernels now, not in the first tick (with the argument kinds the tick uses): a paced
+        # loop would read the delay as overruns
         self.contact.evaluate(*self.plant.face_pose(), *self.plant.face_twist(),
                               *self.fixed_face, check=False)  # fmt: skip
+        warm = self._hold_reference(self.plant.platform_pose())
+        check_pose(self.geometry, warm.p, warm.R, margin=self.config.reference_margin)
         self.injector = WrenchInjector()
         self.gate_limits = GateLimits.for_geometry(self.geometry, self.config.safety)
         self._home_lengths = self.geometry.home_leg_lengths
