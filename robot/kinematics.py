@@ -29,6 +29,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg.lapack import dgesvd as _dgesvd
 
+from robot import kinematics_kernel as kk
 from robot.errors import RobotError, UnreachablePoseError
 from robot.geometry import StewartGeometry
 
@@ -171,25 +172,9 @@ def skew(w) -> np.ndarray:
 
 
 def so3_exp(w) -> np.ndarray:
-    """Rotation matrix expm([w]x) of the rotation vector ``w`` [rad] (Rodrigues)."""
-    x, y, z = _vec(w, "w").tolist()
-    xx, yy, zz = x * x, y * y, z * z
-    theta2 = xx + yy + zz
-    if theta2 < 1e-16:  # second-order series, exact to round-off for |w| < 1e-8
-        a, b = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0
-    else:
-        theta = math.sqrt(theta2)
-        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / theta2
-    # I + a K + b K^2 with K = [w]x, K^2 = w w^T - |w|^2 I
-    bxy, bxz, byz = b * x * y, b * x * z, b * y * z
-    ax, ay, az = a * x, a * y, a * z
-    return np.array(
-        [
-            [1.0 - b * (yy + zz), bxy - az, bxz + ay],
-            [bxy + az, 1.0 - b * (xx + zz), byz - ax],
-            [bxz - ay, byz + ax, 1.0 - b * (xx + yy)],
-        ]
-    )
+    """Rotation matrix expm([w]x) of the rotation vector ``w`` [rad] (Rodrigues; the compiled
+    formula of robot/kinematics_kernel.py, shared with the leg-reference kernel)."""
+    return np.array(kk.so3_exp9(*_vec(w, "w").tolist())).reshape(3, 3)
 
 
 def pose_to_matrix(pose6) -> tuple[np.ndarray, np.ndarray]:
@@ -197,16 +182,7 @@ def pose_to_matrix(pose6) -> tuple[np.ndarray, np.ndarray]:
     pose6 = np.asarray(pose6, dtype=float)
     if pose6.shape != (6,):
         raise RobotError(f"pose6 must have shape (6,), got {pose6.shape}")
-    a, b, c = pose6[3:].tolist()
-    ca, cb, cc = math.cos(a), math.cos(b), math.cos(c)
-    sa, sb, sc = math.sin(a), math.sin(b), math.sin(c)
-    R = np.array(
-        [
-            [cc * cb, cc * sb * sa - sc * ca, cc * sb * ca + sc * sa],
-            [sc * cb, sc * sb * sa + cc * ca, sc * sb * ca - cc * sa],
-            [-sb, cb * sa, cb * ca],
-        ]
-    )
+    R = np.array(kk.rpy_matrix9(*pose6[3:].tolist())).reshape(3, 3)
     return pose6[:3].copy(), R
 
 

@@ -169,8 +169,9 @@ def _rates_accelerations(n, rxn, jd, v, w, a, w_dot, rates, acc):
 
 
 @njit(cache=True)
-def _rpy_to_matrix(rx, ry, rz):
-    """Rz(rz) Ry(ry) Rx(rx) as 9 numbers, row-major (robot.kinematics.pose_to_matrix)."""
+def rpy_matrix9(rx, ry, rz):
+    """Rz(rz) Ry(ry) Rx(rx) as 9 numbers, row-major (the formula of
+    robot.kinematics.pose_to_matrix, which calls this)."""
     ca, cb, cc = math.cos(rx), math.cos(ry), math.cos(rz)
     sa, sb, sc = math.sin(rx), math.sin(ry), math.sin(rz)
     return (
@@ -187,9 +188,9 @@ def _rpy_to_matrix(rx, ry, rz):
 
 
 @njit(cache=True)
-def _so3_exp(x, y, z):
-    """expm([w]x) of the rotation vector (x, y, z) [rad] as 9 numbers, row-major
-    (robot.kinematics.so3_exp)."""
+def so3_exp9(x, y, z):
+    """expm([w]x) of the rotation vector (x, y, z) [rad] as 9 numbers, row-major (Rodrigues;
+    robot.kinematics.so3_exp calls this)."""
     xx, yy, zz = x * x, y * y, z * z
     theta2 = xx + yy + zz
     if theta2 < 1e-16:  # second-order series, exact to round-off for |w| < 1e-8
@@ -197,6 +198,7 @@ def _so3_exp(x, y, z):
     else:
         theta = math.sqrt(theta2)
         a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / theta2
+    # I + a K + b K^2 with K = [w]x, K^2 = w w^T - |w|^2 I
     bxy, bxz, byz = b * x * y, b * x * z, b * y * z
     ax, ay, az = a * x, a * y, a * z
     return (
@@ -233,8 +235,8 @@ def face_reference(geo, face_d, face_d_dot, face_d_ddot, x_e, x_e_dot, x_e_ddot)
     out = np.empty(REF_SIZE)
     work = np.empty(90)  # scratch: r, n, r x n (6, 3) and J_dot (6, 6)
     R = out[REF_R : REF_R + 9].reshape((3, 3))
-    Rd = _rpy_to_matrix(face_d[3], face_d[4], face_d[5])
-    Ex = _so3_exp(x_e[3], x_e[4], x_e[5])
+    Rd = rpy_matrix9(face_d[3], face_d[4], face_d[5])
+    Ex = so3_exp9(x_e[3], x_e[4], x_e[5])
     for i in range(3):
         for j in range(3):
             R[i, j] = Ex[3 * i] * Rd[j] + Ex[3 * i + 1] * Rd[3 + j] + Ex[3 * i + 2] * Rd[6 + j]

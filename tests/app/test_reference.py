@@ -1,4 +1,6 @@
-"""app/reference.py: the compiled leg reference against the numpy one and a finite difference."""
+"""app/reference.py: the compiled leg reference against the numpy one, and its invariants."""
+
+import math
 
 import numpy as np
 import pytest
@@ -6,37 +8,70 @@ import pytest
 from app.reference import leg_reference, leg_reference_numpy
 from robot.errors import RobotError
 from robot.geometry import StewartGeometry
-from robot.kinematics import inverse_kinematics, matrix_to_pose
+from robot.kinematics import inverse_kinematics, matrix_to_pose, pose_to_matrix
+from robot.reachability import check_pose, sample_reachable
 
 G = StewartGeometry()
+HOME6 = np.r_[G.home_position, 0.0, 0.0, 0.0]
 
 
-def _home_face():
-    p = G.home_position + G.face_in_platform
-    return np.r_[p, 0.0, 0.0, 0.0]
+@pytest.fixture(scope="module")
+def poses() -> np.ndarray:
+    """300 seeded platform poses [x, y, z, rx, ry, rz] drawn from the reachable workspace."""
+    return sample_reachable(G, np.random.default_rng(20250117), 300)
 
 
-def _args(rng):
-    face = _home_face() + np.r_[rng.normal(scale=0.01, size=3), rng.normal(scale=0.03, size=3)]
-    rates = [rng.normal(scale=s, size=6) for s in (0.02, 0.1)]
-    x_e = np.r_[rng.normal(scale=2e-3, size=3), rng.normal(scale=5e-3, size=3)]
-    x_e_rates = [rng.normal(scale=s, size=6) for s in (5e-3, 0.05)]
-    return face, *rates, x_e, *x_e_rates
+def _face6(pose6: np.ndarray) -> np.ndarray:
+    """The end-face 6-vector of the platform pose (same rpy, face centre position)."""
+    p, R = pose_to_matrix(pose6)
+    return np.r_[p + R @ G.face_in_platform, pose6[3:]]
 
 
-def test_compiled_reference_equals_numpy():
-    rng = np.random.default_rng(4)
-    for _ in range(100):
-        args = _args(rng)
+def _motion(rng: np.random.Generator):
+    """Planned face rates and accelerations, and an admittance offset with its rates (6,) each."""
+    face_d_dot = np.r_[rng.normal(scale=0.05, size=3), rng.normal(scale=0.2, size=3)]
+    face_d_ddot = np.r_[rng.normal(scale=0.5, size=3), rng.normal(scale=2.0, size=3)]
+    x_e = np.r_[rng.normal(scale=3e-3, size=3), rng.normal(scale=0.02, size=3)]
+    x_e_dot = rng.normal(scale=0.01, size=6)
+    x_e_ddot = rng.normal(scale=0.1, size=6)
+    return face_d_dot, face_d_ddot, x_e, x_e_dot, x_e_ddot
+
+
+def test_compiled_reference_equals_numpy_across_the_workspace(poses):
+    rng = np.random.default_rng(2)
+    names = ("p", "R", "face", "lengths", "rates", "accelerations")
+    worst = dict.fromkeys(names, 0.0)
+    for pose6 in poses:
+        args = (_face6(pose6), *_motion(rng))
         got, ref = leg_reference(G, *args), leg_reference_numpy(G, *args)
-        for name, x, r in zip(got._fields, got, ref, strict=True):
-            np.testing.assert_allclose(x, r, rtol=0, atol=5e-14, err_msg=name)
+        for name, x, r in zip(names, got, ref, strict=True):
+            worst[name] = max(worst[name], float(np.abs(x - r).max()))
+    assert max(worst["p"], worst["R"], worst["face"], worst["lengths"]) <= 1e-15
+    assert worst["rates"] <= 1e-15 and worst["accelerations"] <= 1e-13
+
+
+def test_nan_inputs_reach_the_same_outputs_as_numpy():
+    """A NaN in any input entry makes exactly the outputs NaN that the numpy path makes NaN."""
+    rng = np.random.default_rng(4)
+    base = (_face6(HOME6 + np.array([0.01, 0.02, -0.01, 0.03, 0.02, -0.05])), *_motion(rng))
+    for k in range(36):
+        args = [x.copy() for x in base]
+        args[k // 6][k % 6] = math.nan
+        got, ref = leg_reference(G, *args), leg_reference_numpy(G, *args)
+        for x, r in zip(got, ref, strict=True):
+            np.testing.assert_array_equal(np.isnan(x), np.isnan(r), err_msg=f"input entry {k}")
+    # an infinite angle: a non-finite pose, refused by the reachability check
+    args = [x.copy() for x in base]
+    args[0][4] = math.inf
+    ref = leg_reference(G, *args)
+    assert check_pose(G, ref.p, ref.R).reasons == ("non-finite pose",)
 
 
 def test_reference_lengths_follow_the_compliant_face():
     """l is the IK of the platform under the compliant face; the face field is that face."""
     rng = np.random.default_rng(6)
-    args = _args(rng)
+    pose6 = HOME6 + np.r_[rng.normal(scale=0.01, size=3), rng.normal(scale=0.03, size=3)]
+    args = (_face6(pose6), *_motion(rng))
     ref = leg_reference(G, *args)
     np.testing.assert_allclose(ref.lengths, inverse_kinematics(G, ref.p, ref.R), atol=1e-15)
     face = matrix_to_pose(ref.p + ref.R @ G.face_in_platform, ref.R)
@@ -44,7 +79,7 @@ def test_reference_lengths_follow_the_compliant_face():
 
 
 def test_wrong_shape_is_refused():
-    face = _home_face()
+    face = _face6(HOME6)
     z = np.zeros(6)
     with pytest.raises(RobotError, match="x_e"):
         leg_reference(G, face, z, z, np.zeros(5), z, z)

@@ -1,5 +1,7 @@
 """Compiled kinematics kernels against the numpy reference of robot.kinematics and
-robot.reachability, and the leg rates they give against finite differences of the lengths."""
+robot.reachability, and the leg rates they give against finite differences of the lengths.
+(The whole compiled leg reference against app.reference.leg_reference_numpy:
+tests/app/test_reference.py.)"""
 
 from __future__ import annotations
 
@@ -40,30 +42,6 @@ def _motion(rng: np.random.Generator, offset: bool = True):
     x_e_dot = scale * rng.normal(scale=0.01, size=6)
     x_e_ddot = scale * rng.normal(scale=0.1, size=6)
     return face_d_dot, face_d_ddot, x_e, x_e_dot, x_e_ddot
-
-
-def _numpy_reference(face_d, face_d_dot, face_d_ddot, x_e, x_e_dot, x_e_ddot):
-    """(p, R, face, l, l', l'') from the numpy functions of robot.kinematics (see
-    app/reference.py for the maths)."""
-    p_d, R_d = kin.pose_to_matrix(face_d)
-    p_face, R = p_d + x_e[:3], kin.so3_exp(x_e[3:]) @ R_d
-    E = kin.rpy_rate_matrix(face_d[3:])
-    w = E @ face_d_dot[3:] + x_e_dot[3:]
-    w_dot = (
-        E @ face_d_ddot[3:] + kin.rpy_rate_matrix_dot(face_d[3:], face_d_dot[3:]) @ face_d_dot[3:]
-    )
-    w_dot = w_dot + x_e_ddot[3:]
-    r = R @ G.face_in_platform
-    p = p_face - r
-    w_x_r = kin.cross3(w, r)
-    v = face_d_dot[:3] + x_e_dot[:3] - w_x_r
-    a = face_d_ddot[:3] + x_e_ddot[:3] - kin.cross3(w_dot, r) - kin.cross3(w, w_x_r)
-    lengths, J = kin.inverse_kinematics_with_jacobian(G, p, R)
-    twist = np.r_[v, w]
-    rates = J @ twist
-    acc = J @ np.r_[a, w_dot] + kin.jacobian_dot(G, p, R, v, w) @ twist
-    face = np.r_[p_face, face_d[3:] + x_e[3:]]
-    return p, R, face, lengths, rates, acc
 
 
 def _unpack(out: np.ndarray):
@@ -119,19 +97,6 @@ def test_ik_jacobian_and_its_rate_match_numpy(poses):
     assert worst["rates"] <= 1e-15 and worst["accelerations"] <= 1e-13
 
 
-def test_face_reference_matches_numpy(poses):
-    rng = np.random.default_rng(2)
-    names = ("p", "R", "face", "lengths", "rates", "accelerations")
-    worst = dict.fromkeys(names, 0.0)
-    for pose6 in poses:
-        args = (_face6(pose6), *_motion(rng))
-        got = _unpack(kk.face_reference(GEO, *args))
-        for name, x, ref in zip(names, got, _numpy_reference(*args), strict=True):
-            worst[name] = max(worst[name], float(np.abs(x - ref).max()))
-    assert max(worst["p"], worst["R"], worst["face"], worst["lengths"]) <= 1e-15
-    assert worst["rates"] <= 1e-15 and worst["accelerations"] <= 1e-13
-
-
 def test_face_reference_is_the_planned_pose_plus_the_offset():
     """Zero offset: the platform sits where the planned face asks (R = Rz Ry Rx); a pure
     rotational offset turns the platform about the face centre, which stays put."""
@@ -180,23 +145,6 @@ def test_rpy_rate_matrix_dot_is_the_derivative_of_e():
         rpy, rate = rng.normal(scale=0.5, size=3), rng.normal(size=3)
         fd = (kin.rpy_rate_matrix(rpy + h * rate) - kin.rpy_rate_matrix(rpy - h * rate)) / (2 * h)
         np.testing.assert_allclose(kin.rpy_rate_matrix_dot(rpy, rate), fd, rtol=0, atol=1e-9)
-
-
-def test_nan_inputs_reach_the_same_outputs_as_numpy():
-    """A NaN in any input entry makes exactly the outputs NaN that the numpy path makes NaN."""
-    rng = np.random.default_rng(4)
-    base = (_face6(HOME6 + np.array([0.01, 0.02, -0.01, 0.03, 0.02, -0.05])), *_motion(rng))
-    for k in range(36):
-        args = [x.copy() for x in base]
-        args[k // 6][k % 6] = math.nan
-        got = _unpack(kk.face_reference(GEO, *args))
-        for x, ref in zip(got, _numpy_reference(*args), strict=True):
-            np.testing.assert_array_equal(np.isnan(x), np.isnan(ref), err_msg=f"input entry {k}")
-    # infinite angles (math.cos(inf) is a domain error in numpy's path): non-finite pose
-    args = [x.copy() for x in base]
-    args[0][4] = math.inf
-    p, R, *_ = _unpack(kk.face_reference(GEO, *args))
-    assert rc.check_pose(G, p, R).reasons == ("non-finite pose",)
 
 
 def _assert_same_check(a: rc.Reachability, b: rc.Reachability, atol: float = 1e-13) -> float:
