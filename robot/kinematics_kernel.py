@@ -138,25 +138,23 @@ def _jacobian_dot_rows(r, lengths, n, v, w, jd):
 
 
 @njit(cache=True)
+def _j_row(n, rxn, i, v, w):
+    """Row i of J [v; w]: n_i . v + (r_i x n_i) . w."""
+    return (
+        n[i, 0] * v[0]
+        + n[i, 1] * v[1]
+        + n[i, 2] * v[2]
+        + rxn[i, 0] * w[0]
+        + rxn[i, 1] * w[1]
+        + rxn[i, 2] * w[2]
+    )
+
+
+@njit(cache=True)
 def _rates_accelerations(n, rxn, jd, v, w, a, w_dot, rates, acc):
     """Fill l' = J [v; w] and l'' = J [a; w_dot] + J_dot [v; w], (6,) each."""
     for i in range(6):
-        rates[i] = (
-            n[i, 0] * v[0]
-            + n[i, 1] * v[1]
-            + n[i, 2] * v[2]
-            + rxn[i, 0] * w[0]
-            + rxn[i, 1] * w[1]
-            + rxn[i, 2] * w[2]
-        )
-        ja = (
-            n[i, 0] * a[0]
-            + n[i, 1] * a[1]
-            + n[i, 2] * a[2]
-            + rxn[i, 0] * w_dot[0]
-            + rxn[i, 1] * w_dot[1]
-            + rxn[i, 2] * w_dot[2]
-        )
+        rates[i] = _j_row(n, rxn, i, v, w)
         jdt = (
             jd[i, 0] * v[0]
             + jd[i, 1] * v[1]
@@ -165,7 +163,7 @@ def _rates_accelerations(n, rxn, jd, v, w, a, w_dot, rates, acc):
             + jd[i, 4] * w[1]
             + jd[i, 5] * w[2]
         )
-        acc[i] = ja + jdt
+        acc[i] = _j_row(n, rxn, i, a, w_dot) + jdt
 
 
 @njit(cache=True)
