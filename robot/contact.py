@@ -56,6 +56,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from robot.checks import require_number
 from robot.contact_kernel import N_FIXED_OUT, check_inputs, contact_kernel, pack_constants
 from robot.errors import RobotError
 from robot.segments import SegmentGeometry, hole_centres, pin_base_centres
@@ -98,9 +99,9 @@ class ContactParams:
 
     def __post_init__(self) -> None:
         for name in ("pin_stiffness", "face_stiffness", "effective_mass", "slip_velocity"):
-            _check(name, getattr(self, name), positive=True)
+            require_number(name, getattr(self, name), positive=True, error=RobotError)
         for name in ("damping_ratio", "friction", "seat_tolerance"):
-            _check(name, getattr(self, name), positive=False)
+            require_number(name, getattr(self, name), nonnegative=True, error=RobotError)
         if isinstance(self.n_face_points, bool) or not isinstance(self.n_face_points, int):
             raise RobotError("n_face_points must be an int")
         if self.n_face_points < 3:
@@ -115,12 +116,6 @@ class ContactParams:
     def face_damping(self) -> float:
         """Total axial damping of the seated faces [N*s/m]."""
         return 2.0 * self.damping_ratio * math.sqrt(self.face_stiffness * self.effective_mass)
-
-
-def _check(name: str, value, positive: bool) -> None:
-    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or value < 0.0 or (positive and value == 0.0):
-        raise RobotError(f"{name} must be a finite number {'>' if positive else '>='} 0")
 
 
 class ContactResult(NamedTuple):

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robot.checks import require_number
 from robot.errors import RobotError
 from robot.segments import SegmentGeometry
 
@@ -55,10 +56,7 @@ class DockingParams:
 
     def __post_init__(self) -> None:
         for name in ("full_depth", "depth_tolerance", "force_limit", "contact_force_threshold"):
-            value = getattr(self, name)
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-            if not ok or not math.isfinite(value) or value < 0.0:
-                raise RobotError(f"{name} must be a finite number >= 0, got {value!r}")
+            require_number(name, getattr(self, name), nonnegative=True, error=RobotError)
         if self.full_depth <= 0.0 or self.force_limit <= 0.0:
             raise RobotError("full_depth and force_limit must be > 0")
         if self.depth_tolerance >= self.full_depth:

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robot.checks import require_number
 from robot.errors import GeometryError
 
 PAPER_LOAD_MASS_KG = 52.68
@@ -136,11 +137,7 @@ class StewartGeometry:
             if k not in ("payload_size", "payload_com_in_sensor", "face_in_sensor")
         }
         for name, value in scalars.items():
-            if not isinstance(value, int | float) or not math.isfinite(value):
-                raise GeometryError(f"{name} must be a finite number, got {value!r}")
-        for name, value in scalars.items():
-            if value <= 0.0:
-                raise GeometryError(f"{name} must be positive, got {value}")
+            require_number(name, value, positive=True)
         vectors = self.payload_size + self.payload_com_in_sensor + self.face_in_sensor
         if not all(math.isfinite(v) for v in vectors):
             raise GeometryError("payload_size, payload_com_in_sensor, face_in_sensor: not finite")

@@ -19,11 +19,11 @@ payload), used by the statics tests.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from robot.checks import require_number
 from robot.errors import GeometryError
 from robot.geometry import StewartGeometry, cuboid_inertia
 
@@ -33,13 +33,6 @@ def _finite_vec(name: str, value, n: int) -> tuple[float, ...]:
     if arr.shape != (n,) or not np.all(np.isfinite(arr)):
         raise GeometryError(f"{name} must be {n} finite numbers, got {value!r}")
     return tuple(float(x) for x in arr)
-
-
-def _check(name: str, value, *, positive: bool = False) -> None:
-    if not isinstance(value, int | float) or not math.isfinite(value):
-        raise GeometryError(f"{name} must be a finite number, got {value!r}")
-    if value < 0.0 or (positive and value == 0.0):
-        raise GeometryError(f"{name} must be {'positive' if positive else '>= 0'}, got {value}")
 
 
 @dataclass(frozen=True)
@@ -57,9 +50,9 @@ class FrictionParams:
     velocity_scale: float = 2e-3
 
     def __post_init__(self) -> None:
-        _check("viscous", self.viscous)
-        _check("coulomb", self.coulomb)
-        _check("velocity_scale", self.velocity_scale, positive=True)
+        require_number("viscous", self.viscous, nonnegative=True)
+        require_number("coulomb", self.coulomb, nonnegative=True)
+        require_number("velocity_scale", self.velocity_scale, positive=True)
 
     def forces(self, leg_velocities: np.ndarray) -> np.ndarray:
         """Friction force on each leg [N] (opposes the leg rate ``leg_velocities`` [m/s])."""
@@ -83,8 +76,8 @@ class EndStopParams:
     damping: float = 8e3
 
     def __post_init__(self) -> None:
-        _check("stiffness", self.stiffness, positive=True)
-        _check("damping", self.damping)
+        require_number("stiffness", self.stiffness, positive=True)
+        require_number("damping", self.damping, nonnegative=True)
 
     def forces(
         self, stroke: np.ndarray, rate: np.ndarray, lower: np.ndarray, upper: np.ndarray
@@ -114,7 +107,7 @@ class PayloadSpec:
     inertia: tuple[float, float, float]
 
     def __post_init__(self) -> None:
-        _check("payload mass", self.mass, positive=True)
+        require_number("payload mass", self.mass, positive=True)
         object.__setattr__(
             self, "com_in_sensor", _finite_vec("com_in_sensor", self.com_in_sensor, 3)
         )
@@ -155,7 +148,7 @@ class TruePlantParams:
     leg_force_limit: float | None = None
 
     def __post_init__(self) -> None:
-        _check("payload_mass_factor", self.payload_mass_factor, positive=True)
+        require_number("payload_mass_factor", self.payload_mass_factor, positive=True)
         for name, n in (("payload_com_offset", 3), ("gravity", 3)):
             object.__setattr__(self, name, _finite_vec(name, getattr(self, name), n))
         if not isinstance(self.friction, FrictionParams):
@@ -163,7 +156,7 @@ class TruePlantParams:
         if not isinstance(self.end_stop, EndStopParams):
             raise GeometryError("end_stop must be an EndStopParams")
         if self.leg_force_limit is not None:
-            _check("leg_force_limit", self.leg_force_limit, positive=True)
+            require_number("leg_force_limit", self.leg_force_limit, positive=True)
 
     @classmethod
     def ideal(cls, gravity=(0.0, 0.0, -9.81)) -> TruePlantParams:
@@ -208,11 +201,11 @@ class SimulationParams:
     projection_tolerance: float = 1e-7
 
     def __post_init__(self) -> None:
-        _check("dt", self.dt, positive=True)
-        _check("baumgarte_kp", self.baumgarte_kp)
-        _check("baumgarte_kd", self.baumgarte_kd)
-        _check("max_constraint_residual", self.max_constraint_residual, positive=True)
-        _check("projection_tolerance", self.projection_tolerance, positive=True)
+        require_number("dt", self.dt, positive=True)
+        require_number("baumgarte_kp", self.baumgarte_kp, nonnegative=True)
+        require_number("baumgarte_kd", self.baumgarte_kd, nonnegative=True)
+        require_number("max_constraint_residual", self.max_constraint_residual, positive=True)
+        require_number("projection_tolerance", self.projection_tolerance, positive=True)
         if not isinstance(self.check_every, int) or self.check_every < 1:
             raise GeometryError(f"check_every must be an int >= 1, got {self.check_every!r}")
         if self.dt > 0.01:

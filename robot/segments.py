@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robot.checks import require_number
 from robot.errors import GeometryError
 
 DEFAULT_PIN_ANGLES_DEG = (0.0, 60.0, 120.0, 180.0, 240.0, 300.0)
@@ -105,8 +106,7 @@ class SegmentGeometry:
             )
         }
         for name, value in scalars.items():
-            if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0.0:
-                raise GeometryError(f"{name} must be a finite number > 0, got {value!r}")
+            require_number(name, value, positive=True)
         if not all(math.isfinite(a) for a in angles) or len(angles) < 1:
             raise GeometryError(f"pin_angles_deg must be finite and non-empty, got {angles!r}")
         if self.support_axis_height < self.outer_radius + 0.1:

@@ -29,13 +29,7 @@ suite = sys.modules["fault_suite"]
 N_CLIENTS = 6
 
 
-def _until(predicate, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return bool(predicate())
+_until = suite._until  # poll a condition until true or timeout (benchmarks/fault_suite.py)
 
 
 @pytest.fixture(scope="module")
