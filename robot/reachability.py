@@ -186,27 +186,11 @@ def check_pose_numpy(geometry: StewartGeometry, p, R, margin: float = 0.0) -> Re
     return Reachability(ok, reasons, lengths, usage, angles[:6], angles[6:], ic)
 
 
-class _Measures:
-    """The margin-independent numbers of one pose (read-only), see :func:`_pose_measures`."""
-
-    __slots__ = ("entry", "values")
-
-    def __init__(self, entry, values):
-        self.entry, self.values = entry, values
-
-
-_LAST_MEASURES = _Measures(None, None)  # the last pose checked (a tick checks it twice)
-
-
 def _pose_measures(geometry: StewartGeometry, p: np.ndarray, R: np.ndarray):
     """(lengths, stroke usage, worst |usage|, orthonormality error, joint angles (12,),
-    1/cond, geometry constants) of a finite pose; cached for the last pose."""
-    global _LAST_MEASURES
+    1/cond, geometry constants) of a finite pose, in numpy (the reference's own)."""
     c = _constants(geometry)
     entry = _pose_legs(c, p, R)
-    last = _LAST_MEASURES
-    if last.entry is entry:
-        return last.values
     _, _, lengths, n = entry.legs
     usage = (lengths - c.home_lengths) / c.half_stroke
     worst_usage = np.abs(usage).max()
@@ -215,9 +199,7 @@ def _pose_measures(geometry: StewartGeometry, p: np.ndarray, R: np.ndarray):
     angles = np.arccos(np.minimum(np.maximum(cosines, -1.0), 1.0))
     ic = _scaled_inverse_condition(n, _moment_arms(entry), c.char_length)
     usage.flags.writeable = angles.flags.writeable = False
-    values = (lengths, usage, worst_usage, ortho, angles, ic, c)
-    _LAST_MEASURES = _Measures(entry, values)
-    return values
+    return lengths, usage, worst_usage, ortho, angles, ic, c
 
 
 def _reasons(c, lengths, usage, angles, ic, ortho, keep, usage_limit, angle_limits, min_ic):
