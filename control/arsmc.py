@@ -57,9 +57,12 @@ Mhat up to M_max = 100 kg that is M > 10 kg per leg (measured on a 1-DOF mass: 8
 diverges, 10 kg holds); a 1 ms tick relaxes it fivefold. Lower M_max or k for light legs.
 
 Implementation: the loop calls this once per 1 ms substep with six legs, where numpy's
-per-call overhead (~0.4 us per ufunc) outweighs the arithmetic. Plain 1-D float64 inputs
-therefore take a Python-float path doing the same operations in the same order; anything
-else (broadcasting, other types, non-finite values) takes the numpy path.
+per-call overhead (~0.4 us per ufunc) outweighs the arithmetic. The law is therefore written
+once, leg by leg on floats (:func:`_legs_py`), and compiled by numba (0.68, the project's
+compiled-numerics library, DESIGN.md section 2's "numerical library of the field"): ~1.5 us
+per call against ~7 us interpreted; tests compare the compiled and interpreted function and
+the previous numpy formulation. Inputs are converted to float64 arrays of Mhat's shape first
+(a scalar is repeated per leg).
 """
 
 from __future__ import annotations
@@ -69,6 +72,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from control.errors import ControlError, ParameterError
 
@@ -180,10 +184,10 @@ def sigmoid(a: float, s: np.ndarray) -> np.ndarray:
 _FLOAT64 = np.dtype(np.float64)
 
 
-def _per_leg(value, shape: tuple[int, ...], name: str) -> list[float]:
-    """``value`` as a list of floats of ``shape`` (a scalar is repeated for every leg)."""
+def _per_leg(value, shape: tuple[int, ...], name: str) -> np.ndarray:
+    """``value`` as a float64 array of ``shape`` (a scalar is repeated for every leg)."""
     if type(value) is np.ndarray and value.dtype is _FLOAT64 and value.shape == shape:
-        return value.tolist()  # the common case, without a conversion
+        return value  # the common case, without a conversion
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -191,8 +195,34 @@ def _per_leg(value, shape: tuple[int, ...], name: str) -> list[float]:
     if arr.shape != shape:
         if arr.ndim != 0:
             raise ControlError(f"ARSMC input {name} must have shape {shape}, got {arr.shape}")
-        return [float(arr)] * shape[0]
-    return arr.tolist()
+        return np.full(shape, float(arr))
+    return arr
+
+
+def _legs_py(x, x_dot, x_d, x_d_dot, x_d_ddot, u_ff, m_hat, c, k, eta, half_a, gain, m_min,
+             m_max, u, s, m_new):  # fmt: skip
+    """The law, leg by leg, into ``u``, ``s`` and ``m_new``; False if ``u`` is not finite.
+
+    Plain Python on 1-D arrays; :data:`_legs` is this same function compiled by numba (the
+    loop calls it once per 1 ms substep, where interpreting it costs ~6 us against ~1 us).
+    """
+    u_squared = 0.0
+    for i in range(m_hat.shape[0]):
+        e_dot = x_d_dot[i] - x_dot[i]
+        si = e_dot + c * (x_d[i] - x[i])
+        wi = x_d_ddot[i] + c * e_dot
+        ui = m_hat[i] * wi + k * si + eta * math.tanh(half_a * si) + u_ff[i]  # G: Eq. 36
+        mi = m_hat[i] + gain * (si * wi)
+        u[i] = ui
+        s[i] = si
+        m_new[i] = min(max(mi, m_min), m_max)
+        u_squared += ui * ui
+    # u is linear in every input with a non-zero coefficient: non-finite iff one of them is
+    # (or u is so large that its square overflows: refused too)
+    return math.isfinite(u_squared)
+
+
+_legs = njit(cache=True, nogil=True)(_legs_py)
 
 
 def arsmc_step(
@@ -210,8 +240,8 @@ def arsmc_step(
 
     Per leg: e' = x_d' - x', s = e' + c (x_d - x), w = x_d'' + c e',
     u = Mhat w + k s + eta G(s) + u_ff, Mhat <- clip(Mhat + upsilon dt s w, M_min, M_max).
-    The legs are a handful: the arithmetic runs on Python floats (numpy's per-call overhead
-    would dominate, ~10 us against ~6 us per step).
+    The legs are a handful: the arithmetic is :func:`_legs_py` compiled by numba (numpy's
+    per-call overhead would dominate, ~10 us against ~2 us per step).
 
     Args:
         params: Gains.
@@ -232,37 +262,21 @@ def arsmc_step(
     if not dt > 0.0 or not math.isfinite(dt):
         raise ControlError(f"dt must be finite and > 0 [s], got {dt!r}")
     p = params
-    shape = state.m_hat.shape
-    legs = zip(
+    m_hat = state.m_hat
+    shape = m_hat.shape
+    u, s, m_new = np.empty(shape), np.empty(shape), np.empty(shape)
+    finite = _legs(
         _per_leg(x, shape, "x"),
         _per_leg(x_dot, shape, "x_dot"),
         _per_leg(x_d, shape, "x_d"),
         _per_leg(x_d_dot, shape, "x_d_dot"),
         _per_leg(x_d_ddot, shape, "x_d_ddot"),
         _per_leg(u_ff, shape, "u_ff"),
-        state.m_hat.tolist(),
-        strict=True,
-    )
-    c, k, eta, half_a = p.c, p.k, p.eta, 0.5 * p.a
-    gain, m_min, m_max = p.upsilon * dt, p.m_min, p.m_max
-    tanh = math.tanh  # G(s) = tanh(a s / 2), Eq. 36 (see sigmoid)
-    u, s, m_new = [], [], []
-    u_squared = 0.0
-    for xi, vi, xdi, vdi, adi, ffi, mi in legs:
-        e_dot = vdi - vi
-        si = e_dot + c * (xdi - xi)
-        wi = adi + c * e_dot
-        ui = mi * wi + k * si + eta * tanh(half_a * si) + ffi
-        mi = mi + gain * (si * wi)
-        u.append(ui)
-        s.append(si)
-        m_new.append(min(max(mi, m_min), m_max))
-        u_squared += ui * ui
-    # u is linear in every input with a non-zero coefficient: non-finite iff one of them is
-    # (or u is so large that its square overflows: refused too)
-    if not math.isfinite(u_squared):
+        m_hat, p.c, p.k, p.eta, 0.5 * p.a, p.upsilon * dt, p.m_min, p.m_max, u, s, m_new,
+    )  # fmt: skip
+    if not finite:
         raise ControlError("non-finite ARSMC input")
-    return np.array(u), ArsmcState(np.array(m_new)), np.array(s)
+    return u, ArsmcState(m_new), s
 
 
 class ArsmcController:

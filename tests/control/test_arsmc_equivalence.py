@@ -1,6 +1,6 @@
-"""control/arsmc.py's Python-float step against the previous numpy implementation.
+"""control/arsmc.py's compiled step against the previous numpy implementation.
 
-``ref_step`` below is arsmc_step as it was before (numpy throughout). The float step does the
+``ref_step`` below is arsmc_step as it was before (numpy throughout). The compiled step does the
 same IEEE operations in the same order; only the sigmoid's tanh comes from libm instead of
 numpy's SIMD kernel (at most 1 ulp apart), so s and Mhat of one step are bit-identical and u
 agrees to ~eta * 1e-16, and closed-loop runs agree to 1e-12.
@@ -178,3 +178,24 @@ def test_bad_step_raises_and_returns_no_new_state():
             warnings.simplefilter("ignore")
             ctl.step(*args, 0.001)
         assert ctl.state is before
+
+
+def test_compiled_law_equals_the_interpreted_function():
+    """arsmc._legs is arsmc._legs_py compiled: same results on seeded legs (clip bounds,
+    saturated sigmoid, non-finite input included)."""
+    rng = np.random.default_rng(21)
+    for trial in range(400):
+        n = int(rng.integers(1, 8))
+        legs = [rng.normal(scale=sc, size=n) for sc in (1e-3, 1e-2, 1e-3, 1e-2, 1e-1, 1e2)]
+        if trial % 10 == 0:
+            legs[int(rng.integers(6))][int(rng.integers(n))] = rng.choice([np.nan, np.inf])
+        m_hat = rng.choice([1.0, 100.0, 10.0, 99.99], size=n)
+        rates = 10.0 ** rng.uniform(2, 7), 10.0 ** rng.uniform(3, 8)  # a / 2, upsilon dt
+        gains = (20.0, 2000.0, 5.0, *rates, 1.0, 100.0)
+        out_c, out_p = [np.full(n, -1.0) for _ in range(3)], [np.full(n, -1.0) for _ in range(3)]
+        finite_c = arsmc._legs(*legs, m_hat, *gains, *out_c)
+        finite_p = arsmc._legs_py(*legs, m_hat, *gains, *out_p)
+        assert finite_c == finite_p == bool(np.all(np.isfinite(legs)))
+        if finite_p:
+            for got, want in zip(out_c, out_p, strict=True):
+                np.testing.assert_allclose(got, want, rtol=1e-15, atol=5.0 * 4.5e-16)
