@@ -23,6 +23,7 @@ from scipy.linalg.lapack import dgesv as _dgesv
 from robot.errors import RobotError
 from robot.geometry import StewartGeometry
 from robot.kinematics import jacobian
+from robot.plant_kernel import close_loops as _close_loops_kernel
 from robot.plant_params import PayloadSpec
 from robot.urdf import build_urdf, urdf_path
 
@@ -132,6 +133,19 @@ class ChainModel:
         self._passive_first = np.concatenate((self._passive_v, self.idx.prismatic_v))
         self._u1_q, self._u2_q = _index(self.idx.u1_v), _index(self.idx.u2_v)
         self._prismatic_q = _index(self.idx.prismatic_q)
+        placement = self._platform_placement
+        self._closure_args = (
+            self.idx.ff_q,
+            np.array(placement.rotation),
+            np.array(placement.translation),
+            np.ascontiguousarray(self.platform_points, dtype=float),
+            np.ascontiguousarray(self.base_points),
+            np.ascontiguousarray(self.leg_rotations),
+            np.ascontiguousarray(self.l0),
+            np.ascontiguousarray(self.idx.u1_v, dtype=np.int64),  # revolute: q index == v index
+            np.ascontiguousarray(self.idx.u2_v, dtype=np.int64),
+            np.ascontiguousarray(self.idx.prismatic_q, dtype=np.int64),
+        )
         basis = np.zeros((model.nv, N_LEGS))
         basis[self.idx.prismatic_v] = np.eye(N_LEGS)
         self._basis_template = basis
@@ -239,8 +253,17 @@ class ChainModel:
         round-off, residual of ``q`` before that [m]).
 
         A coordinate projection onto the loops that keeps the free-flyer (the platform pose)
-        and moves only the universal and prismatic joints; analytic, ~25 us.
+        and moves only the universal and prismatic joints; analytic and compiled
+        (:func:`robot.plant_kernel.close_loops`, ~1.5 us; :meth:`close_loops_numpy` is the
+        reference it is tested against, ~25 us).
         """
+        q = np.ascontiguousarray(q, dtype=float)
+        out = np.empty_like(q)
+        residual = _close_loops_kernel(q, *self._closure_args, out)
+        return out, residual
+
+    def close_loops_numpy(self, q: np.ndarray) -> tuple[np.ndarray, float]:
+        """:meth:`close_loops` in numpy and Pinocchio (the reference)."""
         p, R = self.platform_pose(q)
         closed = self.configuration(p, R)
         f = self.idx.ff_q

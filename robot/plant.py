@@ -22,7 +22,7 @@ Loop closure: Baumgarte alone leaves a drift of order ``gamma / (2 Kp)`` (gamma:
 centripetal acceleration terms), ~1e-7 m in smooth motion but ~1e-5 m under violent, saturated
 leg forces. Every ``check_every`` steps (default 10) the residual is measured and, above
 ``projection_tolerance`` (1e-7 m), removed by re-solving the legs' passive joints from the
-platform pose (:meth:`robot.pin_model.ChainModel.close_loops`, ~25 us, i.e. ~2.5 us per step).
+platform pose (:meth:`robot.pin_model.ChainModel.close_loops`, compiled, ~2 us every 10th step).
 Above ``max_constraint_residual`` the plant returns to the last state that passed the check
 (at most ``check_every`` steps old) and raises :class:`PlantDivergedError`.
 
@@ -244,6 +244,7 @@ class StewartPlant:
             out = (np.zeros(self._nv), np.empty((3, 6)), np.zeros(6, dtype=bool))
             generalized_forces(np.zeros(6), wrench, st.q, st.v, *args, *out)
         self._state_frames()
+        self._chain.close_loops(st.q)  # read-only, as in the check
 
     # -- state ---------------------------------------------------------------------------------
     def reset(self, p, R, v_origin=None, w=None) -> None:

@@ -351,6 +351,25 @@ def test_close_loops_projects_back_onto_the_loops():
     np.testing.assert_array_equal(closed[18:], q_bad[18:])  # the platform pose is kept
 
 
+def test_compiled_close_loops_equals_the_numpy_reference():
+    """ChainModel.close_loops (kernel) against close_loops_numpy on perturbed configurations
+    (drift from 1e-9 to 1e-3 in every joint, the free-flyer included)."""
+    plant = StewartPlant(GEOMETRY)
+    chain = plant.chain
+    rng = np.random.default_rng(17)
+    for i, pose in enumerate(POSES * 20):
+        q = chain.configuration(*pose_to_matrix(pose))
+        q_bad = pin.integrate(
+            chain.model, q, 10.0 ** rng.uniform(-9, -3) * rng.standard_normal(chain.model.nv)
+        )
+        closed, residual = chain.close_loops(q_bad)
+        closed_ref, residual_ref = chain.close_loops_numpy(q_bad)
+        assert residual == pytest.approx(residual_ref, rel=1e-9, abs=1e-15), i
+        np.testing.assert_allclose(closed, closed_ref, rtol=0.0, atol=1e-14)
+        np.testing.assert_array_equal(closed[18:], q_bad[18:])
+        assert chain.constraint_residual(closed) < 1e-14
+
+
 def test_violent_motion_with_per_step_projection_keeps_the_loops_closed(nominal):
     """Saturated step commands: drift stays below 1e-6 m when checked every step."""
     plant = StewartPlant(GEOMETRY, sim=SimulationParams(check_every=1))
