@@ -112,8 +112,7 @@ class DockingLoop:
         # compile (or load from numba's cache) the contact, leg-reference and reachability
         # kernels now, not in the first tick (with the argument kinds the tick uses): a paced
         # loop would read the delay as overruns
-        self.contact.evaluate(*self.plant.face_pose(), *self.plant.face_twist(),
-                              *self.fixed_face, check=False)  # fmt: skip
+        self.plant.warm_contact_step(self.contact, *self.fixed_face)
         warm = self._hold_reference(self.plant.platform_pose())
         check_pose(self.geometry, warm.p, warm.R, margin=self.config.reference_margin)
         self.injector = WrenchInjector()
@@ -519,7 +518,6 @@ class DockingLoop:
         h = cfg.plant_dt
         p_fix, R_fix = self.fixed_face
         contact = None
-        wrench = np.zeros(6)
         # the leg reference at each substep: l + l' tau + l'' tau^2 / 2, l' + l'' tau (rows)
         taus = self._substep_times
         lengths = ref.lengths + taus * ref.rates + (0.5 * taus * taus) * ref.accelerations
@@ -530,22 +528,18 @@ class DockingLoop:
             x, x_dot = plant.leg_lengths, plant.leg_velocities
             u, l_d, ld_dot = self._gated_command(x, x_dot, l_d, ld_dot, ref, dyn, t0 + tau)
             self._u = u
-            p_face, R_face = plant.face_pose()
-            v_face, w_face = plant.face_twist()
-            contact = self.contact.evaluate(
-                p_face, R_face, v_face, w_face, p_fix, R_fix, check=False
-            )
-            self.phase = next_phase(self.phase, contact, self.docking_params)
-            wrench = contact.wrench
-            try:
-                plant.step(u, wrench + self.injector.wrench(t0 + tau))
+            try:  # contact at the state this step starts from, its wrench + the injected one
+                contact = plant.step_in_contact(
+                    u, self.injector.wrench(t0 + tau), self.contact, p_fix, R_fix
+                )
             except PlantDivergedError:
                 self._fault("plant_diverged")
                 break
             except RobotError:
                 self._fault("command_rejected")
                 break
-        return wrench, contact
+            self.phase = next_phase(self.phase, contact, self.docking_params)
+        return (contact.wrench if contact is not None else _ZERO6), contact
 
     def _gated_command(self, x, x_dot, l_d, ld_dot, ref, dyn, t):
         """The motion controller's leg forces through the output gate (app/safety.py).

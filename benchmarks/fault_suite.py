@@ -1,5 +1,6 @@
 """Fault-injection suite: every injected fault must reach the safe state, and an independent
-output monitor counts unsafe leg commands reaching ``plant.step``.
+output monitor counts unsafe leg commands reaching the plant (``plant.step`` or
+``plant.step_in_contact``).
 
 Run: ``python benchmarks/fault_suite.py [--no-console]`` (or ``stewart-dock bench fault-suite``)
 
@@ -10,7 +11,7 @@ commands, what happened), then::
     worst detection latency: D ticks for data faults (target <= 2), E for E-stop (target <= 1)
 
 Latency counts control ticks from the one in which the fault is first present (1 = caught in
-that same tick). The monitor wraps ``plant.step`` and, independently of app/safety.py, counts a
+that same tick). The monitor wraps both plant steps and, independently of app/safety.py, counts a
 command unsafe when a force is non-finite, above ``max_leg_force`` or all zero (a zero command
 drops the platform), or when the commanded leg lengths leave the stroke or the commanded leg
 rates exceed ``max_leg_speed``. Cases that need a viser server and websocket clients are in
@@ -54,7 +55,8 @@ class CaseResult:
 
 
 class OutputMonitor:
-    """Wraps ``loop.plant.step`` and counts unsafe leg commands (see the module docstring)."""
+    """Wraps ``loop.plant.step`` and ``step_in_contact`` and counts unsafe leg commands (see
+    the module docstring)."""
 
     def __init__(self, loop: DockingLoop) -> None:
         g = loop.geometry
@@ -65,13 +67,18 @@ class OutputMonitor:
         self.steps = 0
         self.unsafe = 0
         self.reasons: list[str] = []
-        inner = loop.plant.step
+        plant = loop.plant
+        inner, inner_contact = plant.step, plant.step_in_contact
 
         def step(leg_forces, face_wrench_world=None):
             self._check(leg_forces)
             return inner(leg_forces, face_wrench_world)
 
-        loop.plant.step = step
+        def step_in_contact(leg_forces, *args):
+            self._check(leg_forces)
+            return inner_contact(leg_forces, *args)
+
+        plant.step, plant.step_in_contact = step, step_in_contact
 
     def _bad(self, why: str) -> None:
         self.unsafe += 1
@@ -373,16 +380,20 @@ def param_cases() -> list[CaseResult]:
 
 def divergence_cases() -> list[CaseResult]:
     def once(loop: DockingLoop) -> None:
-        good = loop.plant.step
+        plant = loop.plant
         state = {"n": 0}
 
-        def step(u, w=None):
-            state["n"] += 1
-            if state["n"] == 2:
-                raise PlantDivergedError("injected: loop-closure residual over its bound")
-            return good(u, w)
+        def diverging(good):  # the second plant step of either kind diverges
+            def step(*args):
+                state["n"] += 1
+                if state["n"] == 2:
+                    raise PlantDivergedError("injected: loop-closure residual over its bound")
+                return good(*args)
 
-        loop.plant.step = step
+            return step
+
+        plant.step = diverging(plant.step)
+        plant.step_in_contact = diverging(plant.step_in_contact)
 
     return [watch("plant diverges", warm_loop(), once, ("plant_diverged",), 1)]
 

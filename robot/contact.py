@@ -270,13 +270,25 @@ class ContactModel:
         """
         if check:
             p, R, v, w, p_fixed, R_fixed = _validated(p, R, v, w, p_fixed, R_fixed)
-        consts, n, size, tol = self._k
+        consts, n, size, _ = self._k
         out = np.empty(size)  # fresh each call: the arrays handed out are views of it
         engaged = np.empty(n, np.bool_)
         status, gap, f_max, energy = contact_kernel(
             consts, p, R, v, w, p_fixed, R_fixed, out, engaged
         )
-        o = N_FIXED_OUT
+        return self.result_of(out, engaged, status, gap, f_max, energy)
+
+    @property
+    def kernel_inputs(self) -> tuple[np.ndarray, int, int]:
+        """(packed constants, number of pins, size of the ``out`` buffer) of
+        :func:`robot.contact_kernel.contact_kernel`, for a caller that runs the kernel inside
+        its own (:func:`robot.contact_step.contact_step_forces`)."""
+        consts, n, size, _ = self._k
+        return consts, n, size
+
+    def result_of(self, out, engaged, status, gap, f_max, energy) -> ContactResult:
+        """The ContactResult of the kernel's outputs (views of ``out``, not copies)."""
+        n, o = engaged.shape[0], N_FIXED_OUT
         return _new_result(  # force, torque, insertion_depth, engaged, ...
             ContactResult,
             (
@@ -289,7 +301,7 @@ class ContactModel:
                 out[6:9],
                 f_max,
                 gap,
-                gap <= tol,
+                gap <= self._k[3],
                 status == 2,
                 energy,
             ),

@@ -47,6 +47,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from robot.contact_step import contact_step_forces
 from robot.errors import PlantDivergedError, RobotError
 from robot.geometry import StewartGeometry
 from robot.kinematics import jacobian
@@ -87,8 +88,21 @@ class _StateFrames:
         self.pose = self.face = self.face_offset = self.twist = self.face_twist = None
 
 
+def _floats(x, name: str) -> np.ndarray:
+    """``x`` as a float array (no copy for one), or RobotError."""
+    if type(x) is np.ndarray and x.dtype == np.float64:
+        return x
+    try:
+        return np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise RobotError(f"{name} must be numbers: {exc}") from None
+
+
 def _input(x, n: int, name: str) -> np.ndarray:
-    arr = np.asarray(x, dtype=float)
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise RobotError(f"{name} must be numbers: {exc}") from None
     if arr.shape != (n,):
         raise RobotError(f"{name} must have shape ({n},), got {arr.shape}")
     if not math.isfinite(float(arr.sum())):  # any NaN/inf makes the sum non-finite
@@ -246,6 +260,18 @@ class StewartPlant:
         self._state_frames()
         self._chain.close_loops(st.q)  # read-only, as in the check
 
+    def warm_contact_step(self, contact, p_fixed, R_fixed) -> None:
+        """Compile (or load) :meth:`step_in_contact`'s kernel for ``contact`` now, with the
+        argument kinds of a step; the state is not touched."""
+        st = self._state
+        consts, n, size = contact.kernel_inputs
+        contact_step_forces(
+            np.zeros(6), np.zeros(6), st.q, st.v, self._layout, self._limits, self._R0,
+            self._p0, self._face_in_platform, consts, p_fixed, R_fixed, np.empty((9, 3)),
+            np.empty(size), np.empty(n, np.bool_), np.empty(6), np.zeros(self._nv),
+            np.empty((3, 6)), np.zeros(6, dtype=bool),
+        )  # fmt: skip
+
     # -- state ---------------------------------------------------------------------------------
     def reset(self, p, R, v_origin=None, w=None) -> None:
         """Put the platform at the pose (p [m], R) with twist (v_origin [m/s], w [rad/s],
@@ -283,23 +309,66 @@ class StewartPlant:
         extends; saturated at the force limit) and the external wrench ``face_wrench_world``
         (6,) [N, N*m] the environment exerts on the movable segment at the end-face centre,
         world axes (default none). Non-finite input raises RobotError, state unchanged."""
-        f_cmd = np.asarray(leg_forces, dtype=float)
-        wrench = _ZERO6 if face_wrench_world is None else np.asarray(face_wrench_world, float)
+        f_cmd = _floats(leg_forces, "leg_forces")
+        wrench = _ZERO6 if face_wrench_world is None else _floats(face_wrench_world, "wrench")
         if f_cmd.shape != (N_LEGS,) or wrench.shape != (6,):
             _input(leg_forces, N_LEGS, "leg_forces")  # raises with the reason
             _input(face_wrench_world, 6, "wrench")
         st = self._state
-        c = self._chain
-        q, v = st.q, st.v
-        tau, legs, contact = np.zeros(self._nv), np.empty((3, 6)), np.zeros(6, dtype=bool)
+        tau, legs, stops = np.zeros(self._nv), np.empty((3, 6)), np.zeros(6, dtype=bool)
         finite = generalized_forces(
-            f_cmd, wrench, q, v, self._layout, self._limits, self._R0, self._face_in_platform,
-            tau, legs, contact,
+            f_cmd, wrench, st.q, st.v, self._layout, self._limits, self._R0,
+            self._face_in_platform, tau, legs, stops,
         )  # fmt: skip
         if not finite:  # NaN/inf in the command or the wrench: nothing changed
             _input(leg_forces, N_LEGS, "leg_forces")  # raises with the reason
             _input(face_wrench_world, 6, "wrench")
             raise RobotError("leg_forces and wrench must be finite")  # (not reached)
+        self._advance(st, tau, legs, stops, wrench if wrench is _ZERO6 else _frozen(wrench))
+
+    def step_in_contact(self, leg_forces, injected_wrench, contact, p_fixed, R_fixed):
+        """:meth:`step` with the wrench of the fixed segment's contact added to
+        ``injected_wrench`` (6,) [N, N*m] (world, at the end-face centre).
+
+        ``contact`` is a :class:`robot.contact.ContactModel`, evaluated at the end-face pose
+        and twist of the state the step starts from against the fixed face (p_fixed [m],
+        R_fixed), float arrays (3,) and (3, 3). Equal to evaluating the contact, adding its
+        wrench to the injected one and calling :meth:`step`, in one compiled call
+        (:mod:`robot.contact_step`). Returns that state's ContactResult. Non-finite input
+        raises RobotError, state unchanged.
+        """
+        f_cmd = _floats(leg_forces, "leg_forces")
+        injected = _floats(injected_wrench, "wrench")
+        if f_cmd.shape != (N_LEGS,) or injected.shape != (6,):
+            _input(leg_forces, N_LEGS, "leg_forces")  # raises with the reason
+            _input(injected_wrench, 6, "wrench")
+        st = self._state
+        consts, n, size = contact.kernel_inputs
+        frames, out, engaged = np.empty((9, 3)), np.empty(size), np.empty(n, np.bool_)
+        wrench, tau = np.empty(6), np.zeros(self._nv)
+        legs, stops = np.empty((3, 6)), np.zeros(6, dtype=bool)
+        finite, status, gap, f_max, energy = contact_step_forces(
+            f_cmd, injected, st.q, st.v, self._layout, self._limits, self._R0, self._p0,
+            self._face_in_platform, consts, p_fixed, R_fixed, frames, out, engaged, wrench,
+            tau, legs, stops,
+        )  # fmt: skip
+        if self._frames.state is not st:  # the frames of st came with the contact
+            self._frames = self._frames_from(st, frames)
+        result = contact.result_of(out, engaged, status, gap, f_max, energy)
+        if not finite:
+            _input(leg_forces, N_LEGS, "leg_forces")  # raises with the reason
+            _input(injected_wrench, 6, "wrench")
+            raise RobotError("contact wrench must be finite")
+        wrench.setflags(write=False)
+        self._advance(st, tau, legs, stops, wrench)
+        return result
+
+    def _advance(self, st: PlantSnapshot, tau, legs, stops, wrench) -> None:
+        """Integrate one step from ``st`` under the generalized forces ``tau`` (nv,); ``legs``
+        (3, 6) [N] actuator/friction/end-stop forces, ``stops`` (6,) end-stop contact and
+        ``wrench`` (6,) (read-only) are recorded in the new state."""
+        c = self._chain
+        q, v = st.q, st.v
         legs.setflags(write=False)  # rows: actuator, friction, end-stop (read-only views)
         f_act, f_fric, f_stop = legs
         ddq = pin.constraintDynamics(c.model, c.data, q, v, tau, c.cms, c.cds, self._prox)
@@ -308,7 +377,7 @@ class StewartPlant:
         q_new = pin.integrate(c.model, q, v_new * dt)
         if not all_finite(q_new, v_new):
             raise PlantDivergedError(f"plant state went non-finite at t = {self.time:.4f} s")
-        _readonly(q_new, v_new, ddq, contact)
+        _readonly(q_new, v_new, ddq, stops)
         new = PlantSnapshot(
             st.step_count + 1,
             q_new,
@@ -319,8 +388,8 @@ class StewartPlant:
             f_act,
             f_fric,
             f_stop,
-            contact,
-            wrench if wrench is _ZERO6 else _frozen(wrench),
+            stops,
+            wrench,
             _frozen(c.data.lambda_c),
         )
         if new.step_count % self._check_every == 0:
@@ -416,11 +485,16 @@ class StewartPlant:
         return fr
 
     def _frames_of(self, st: PlantSnapshot) -> _StateFrames:
-        fr = _StateFrames(st)
         rows = np.empty((9, 3))
         state_frames(
             st.q, st.v, self._ff_q, self._ff_v, self._R0, self._p0, self._face_in_platform, rows
         )
+        return self._frames_from(st, rows)
+
+    @staticmethod
+    def _frames_from(st: PlantSnapshot, rows: np.ndarray) -> _StateFrames:
+        """The _StateFrames of ``st`` from :func:`robot.plant_kernel.state_frames`'s rows."""
+        fr = _StateFrames(st)
         rows.setflags(write=False)  # the views below are read-only too
         p, R, v, w, p_face, offset, v_face = rows[0], rows[1:4], *rows[4:]
         fr.pose, fr.twist, fr.face, fr.face_offset = (p, R), (v, w), (p_face, R), offset
