@@ -40,6 +40,8 @@ from dataclasses import replace
 
 import numpy as np
 
+from app.gated_arsmc import OK as GATE_OK
+from app.gated_arsmc import gated_arsmc
 from app.injection import InjectionError, WrenchInjector
 from app.loop_config import MOTION_CONTROLLERS, LoopConfig, LoopError, TickRecord
 from app.reference import LegReference, leg_reference
@@ -56,7 +58,7 @@ from app.scenarios import Scenario, ScenarioError, make
 from app.tuning import GAIN_RAMP_TICKS, blended_admittance, merged_admittance
 from app.world import DockingCell
 from control.admittance import AdmittanceController, AdmittanceParams
-from control.arsmc import ArsmcController, ArsmcParams
+from control.arsmc import ArsmcController, ArsmcParams, kernel_gains
 from control.errors import ControlError, SensorDataError
 from control.inverse_dynamics import InverseDynamicsParams, inverse_dynamics_step
 from control.sensing import SensingParams, SensingPipeline
@@ -102,6 +104,7 @@ class DockingLoop:
         self._blend: tuple[str, float] | None = None  # (previous motion, start time)
         self._adm_ramp = None  # (old params, new params, start tick)
         self.arsmc = ArsmcController(arsmc or ArsmcParams.paper_defaults())
+        self._arsmc_gains = (None, ())  # (params, kernel_gains) of the gated fast path
         self.inverse_dynamics = inverse_dynamics or InverseDynamicsParams.paper_defaults()
         self.nominal = NominalModel(self.geometry, cache_tolerance=1e-4)
         self.contact = ContactModel(self.cell.segments)
@@ -117,6 +120,14 @@ class DockingLoop:
         check_pose(self.geometry, warm.p, warm.R, margin=self.config.reference_margin)
         self.injector = WrenchInjector()
         self.gate_limits = GateLimits.for_geometry(self.geometry, self.config.safety)
+        if self.gate_limits._bounds is not None:  # the gated ARSMC kernel, nothing advanced
+            gated_arsmc(
+                self.gate_limits._bounds, self.plant.leg_lengths, self.plant.leg_velocities,
+                warm.lengths, warm.rates, warm.accelerations,
+                self.nominal.leg_dynamics(warm.p, warm.R).gravity_forces,
+                self.arsmc.state.m_hat, _ZERO6, *kernel_gains(self.arsmc.params, cfg.plant_dt),
+                np.empty(6), np.empty(6), np.empty(6),
+            )  # fmt: skip
         self._home_lengths = self.geometry.home_leg_lengths
         self._half_stroke = 0.5 * self.geometry.stroke
         self.overrun_watchdog = OverrunWatchdog(self.config.safety.overrun_limit)
@@ -550,6 +561,11 @@ class DockingLoop:
         into the stroke) replaces the controller. Returns (u, l_d, ld_dot) as commanded.
         """
         lim = self.gate_limits
+        if self._safe_hold is None and self._blend is None and self.motion == "arsmc":
+            u = self._fast_arsmc(x, x_dot, l_d, ld_dot, ref, dyn)
+            if u is not None:
+                self.last_command = (u, l_d, ld_dot)
+                return u, l_d, ld_dot
         if self._safe_hold is None:
             bad = substep_violation(lim, x, x_dot, None, l_d, ld_dot)
             if bad is None:
@@ -577,6 +593,33 @@ class DockingLoop:
             )
         self.last_command = (u, l_d, ld_dot)
         return u, l_d, ld_dot
+
+    def _fast_arsmc(self, x, x_dot, l_d, ld_dot, ref, dyn) -> np.ndarray | None:
+        """ARSMC's forces when the legs, the reference and the forces are all inside the gate
+        (app/gated_arsmc.py, the controller state then advanced); None otherwise, nothing
+        changed, and the general path decides (and names the fault)."""
+        bounds = self.gate_limits._bounds
+        if bounds is None:
+            return None
+        ctl = self.arsmc
+        m_hat = ctl.state.m_hat
+        u, s, m_new = np.empty(6), np.empty(6), np.empty(6)
+        params, gains = self._arsmc_gains
+        if params is not ctl.params:  # retuned: the gains of the new parameters
+            gains = kernel_gains(ctl.params, self.config.plant_dt)
+            self._arsmc_gains = (ctl.params, gains)
+        try:
+            status = gated_arsmc(
+                bounds, x, x_dot, l_d, ld_dot, ref.accelerations, dyn.gravity_forces, m_hat,
+                _ZERO6, *gains, u, s, m_new,
+            )  # fmt: skip
+        except TypeError:  # not (6,) float arrays: the general path decides
+            return None
+        if status != GATE_OK:
+            return None
+        ctl.commit(m_new, s)
+        self._sliding = s
+        return u
 
     def _motion_step(self, motion, x, x_dot, l_d, ld_dot, ref, dyn, h) -> np.ndarray:
         if motion == "arsmc":

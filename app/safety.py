@@ -121,7 +121,7 @@ _ARRAY = types.Array(types.float64, 1, "A", readonly=True)  # also takes writabl
 
 
 def _fast_bounds(lo, hi, max_speed, max_force) -> np.ndarray | None:
-    """[lo (6), hi (6), v, f] for :func:`_inside`, or None when the limits are not plain
+    """[lo (6), hi (6), v, f] for :func:`all_inside_kernel`, or None when the limits are not plain
     numbers with v, f >= 0 (then the general checks decide every call)."""
     try:
         v, f = float(max_speed), float(max_force)
@@ -152,7 +152,7 @@ def _jit(signature):
 
 
 @_jit(types.boolean(_ARRAY, _ARRAY, _ARRAY, _ARRAY, _ARRAY, _ARRAY))
-def _inside(bounds, x, x_dot, l_d, ld_dot, u):
+def all_inside_kernel(bounds, x, x_dot, l_d, ld_dot, u):
     """True when all five are (6,) and x, l_d in [lo, hi], |x_dot|, |ld_dot| <= v, |u| <= f
     (``bounds`` from :func:`_fast_bounds`); NaN fails every comparison. Inputs that are not
     1-D float64 arrays raise TypeError (no other signature is compiled)."""
@@ -176,7 +176,7 @@ def _all_inside(limits, x, x_dot, l_d, ld_dot, u) -> bool:
     if bounds is None:
         return False
     try:
-        return _inside(bounds, x, x_dot, l_d, ld_dot, u)
+        return all_inside_kernel(bounds, x, x_dot, l_d, ld_dot, u)
     except TypeError:  # not 1-D float64 arrays: the general definition decides
         return False
 

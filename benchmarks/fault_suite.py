@@ -217,10 +217,16 @@ def _target(pose_change: Callable[[np.ndarray], np.ndarray]):
 
 
 def _motion(change: Callable[[np.ndarray], np.ndarray]):
-    """Corrupt the motion controller's output (a bug or a corrupted controller state)."""
+    """Corrupt the motion controller's output (a bug or a corrupted controller state).
+
+    The loop's fused fast path (app/gated_arsmc.py) runs ARSMC and the output gate in one
+    compiled call, with no seam between them to corrupt; it is switched off here so that the
+    corrupted output goes through the general path's gate. ``arsmc_state_cases`` corrupts
+    what the fused path does read."""
 
     def install(loop: DockingLoop) -> None:
         good = loop._motion_step
+        loop._fast_arsmc = lambda *a: None
         loop._motion_step = lambda *a: change(np.array(good(*a), dtype=float))
 
     return install
@@ -376,6 +382,24 @@ def param_cases() -> list[CaseResult]:
         ("SMC m_min > m_max", Command.make("arsmc", m_min=100.0, m_max=1.0)),
     ]
     return [refused(f"parameter {label}", cmd) for label, cmd in bad]
+
+
+def arsmc_state_cases() -> list[CaseResult]:
+    """A corrupted ARSMC inertia estimate reaches the fused fast path: it must fall back and
+    the fault be caught before a force reaches the plant."""
+
+    def corrupt(value: float):
+        def install(loop: DockingLoop) -> None:
+            m_hat = loop.arsmc.state.m_hat.copy()
+            m_hat[2] = value
+            loop.arsmc.commit(m_hat, loop.arsmc.s)
+
+        return install
+
+    return [
+        watch("ARSMC estimate NaN", warm_loop(), corrupt(np.nan), ("internal_error",), 1),
+        watch("ARSMC estimate 1e9 kg", warm_loop(), corrupt(1e9), ("gate_force",), 1),
+    ]
 
 
 def divergence_cases() -> list[CaseResult]:
@@ -932,6 +956,7 @@ LOOP_CASES = (
     gate_cases,
     target_cases,
     param_cases,
+    arsmc_state_cases,
     divergence_cases,
     estop_cases,
     collision_cases,

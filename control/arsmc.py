@@ -58,7 +58,7 @@ diverges, 10 kg holds); a 1 ms tick relaxes it fivefold. Lower M_max or k for li
 
 Implementation: the loop calls this once per 1 ms substep with six legs, where numpy's
 per-call overhead (~0.4 us per ufunc) outweighs the arithmetic. The law is therefore written
-once, leg by leg on floats (:func:`_legs_py`), and compiled by numba (0.68, the project's
+once, leg by leg on floats (:func:`arsmc_legs_py`), and compiled by numba (0.68, the project's
 compiled-numerics library, DESIGN.md section 2's "numerical library of the field"): ~1.5 us
 per call against ~7 us interpreted; tests compare the compiled and interpreted function and
 the previous numpy formulation. Inputs are converted to float64 arrays of Mhat's shape first
@@ -199,11 +199,11 @@ def _per_leg(value, shape: tuple[int, ...], name: str) -> np.ndarray:
     return arr
 
 
-def _legs_py(x, x_dot, x_d, x_d_dot, x_d_ddot, u_ff, m_hat, c, k, eta, half_a, gain, m_min,
+def arsmc_legs_py(x, x_dot, x_d, x_d_dot, x_d_ddot, u_ff, m_hat, c, k, eta, half_a, gain, m_min,
              m_max, u, s, m_new):  # fmt: skip
     """The law, leg by leg, into ``u``, ``s`` and ``m_new``; False if ``u`` is not finite.
 
-    Plain Python on 1-D arrays; :data:`_legs` is this same function compiled by numba (the
+    Plain Python on 1-D arrays; :data:`arsmc_legs` is this same function compiled by numba (the
     loop calls it once per 1 ms substep, where interpreting it costs ~6 us against ~1 us).
     """
     u_squared = 0.0
@@ -222,7 +222,14 @@ def _legs_py(x, x_dot, x_d, x_d_dot, x_d_ddot, u_ff, m_hat, c, k, eta, half_a, g
     return math.isfinite(u_squared)
 
 
-_legs = njit(cache=True, nogil=True)(_legs_py)
+arsmc_legs = njit(cache=True, nogil=True)(arsmc_legs_py)
+
+
+def kernel_gains(params: ArsmcParams, dt: float) -> tuple[float, ...]:
+    """(c, k, eta, a / 2, upsilon dt, M_min, M_max): the gain arguments of
+    :func:`arsmc_legs` for a tick ``dt`` [s] (not checked here)."""
+    p = params
+    return p.c, p.k, p.eta, 0.5 * p.a, p.upsilon * dt, p.m_min, p.m_max
 
 
 def arsmc_step(
@@ -240,7 +247,7 @@ def arsmc_step(
 
     Per leg: e' = x_d' - x', s = e' + c (x_d - x), w = x_d'' + c e',
     u = Mhat w + k s + eta G(s) + u_ff, Mhat <- clip(Mhat + upsilon dt s w, M_min, M_max).
-    The legs are a handful: the arithmetic is :func:`_legs_py` compiled by numba (numpy's
+    The legs are a handful: the arithmetic is :func:`arsmc_legs_py` compiled by numba (numpy's
     per-call overhead would dominate, ~10 us against ~2 us per step).
 
     Args:
@@ -261,18 +268,17 @@ def arsmc_step(
     """
     if not dt > 0.0 or not math.isfinite(dt):
         raise ControlError(f"dt must be finite and > 0 [s], got {dt!r}")
-    p = params
     m_hat = state.m_hat
     shape = m_hat.shape
     u, s, m_new = np.empty(shape), np.empty(shape), np.empty(shape)
-    finite = _legs(
+    finite = arsmc_legs(
         _per_leg(x, shape, "x"),
         _per_leg(x_dot, shape, "x_dot"),
         _per_leg(x_d, shape, "x_d"),
         _per_leg(x_d_dot, shape, "x_d_dot"),
         _per_leg(x_d_ddot, shape, "x_d_ddot"),
         _per_leg(u_ff, shape, "u_ff"),
-        m_hat, p.c, p.k, p.eta, 0.5 * p.a, p.upsilon * dt, p.m_min, p.m_max, u, s, m_new,
+        m_hat, *kernel_gains(params, dt), u, s, m_new,
     )  # fmt: skip
     if not finite:
         raise ControlError("non-finite ARSMC input")
@@ -294,6 +300,13 @@ class ArsmcController:
             self.params, self.state, x, x_dot, x_d, x_d_dot, x_d_ddot, u_ff, dt
         )
         return u
+
+    def commit(self, m_hat: np.ndarray, s: np.ndarray) -> None:
+        """Adopt a step computed elsewhere by :func:`arsmc_legs` with this controller's
+        state and :func:`kernel_gains` (e.g. inside a caller's compiled substep): the new Mhat
+        and s, float arrays of Mhat's shape."""
+        self.state = ArsmcState(m_hat)
+        self.s = s
 
     def reset(self) -> None:
         """Mhat back to m_hat0."""

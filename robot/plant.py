@@ -77,15 +77,24 @@ def _readonly(*arrays: np.ndarray) -> None:
 
 
 class _StateFrames:
-    """World-axes pose and twist of the platform and end face for one (immutable) state,
-    filled on first use by :meth:`StewartPlant._frames_of`; read-only arrays, shared by every
-    accessor call on that state."""
+    """World-axes pose and twist of the platform and end face for one (immutable) state: the
+    rows of :func:`robot.plant_kernel.state_frames`, turned into read-only views on first use
+    (:meth:`views`) and shared by every accessor call on that state."""
 
-    __slots__ = ("face", "face_offset", "face_twist", "pose", "state", "twist")
+    __slots__ = ("face", "face_offset", "face_twist", "pose", "rows", "state", "twist")
 
-    def __init__(self, state):
-        self.state = state
+    def __init__(self, state, rows=None):
+        self.state, self.rows = state, rows
         self.pose = self.face = self.face_offset = self.twist = self.face_twist = None
+
+    def views(self) -> _StateFrames:
+        if self.pose is None:
+            rows = self.rows
+            rows.setflags(write=False)  # the views below are read-only too
+            p, R, v, w, p_face, offset, v_face = rows[0], rows[1:4], *rows[4:]
+            self.pose, self.twist, self.face, self.face_offset = (p, R), (v, w), (p_face, R), offset
+            self.face_twist = (v_face, w)
+        return self
 
 
 def _floats(x, name: str) -> np.ndarray:
@@ -353,7 +362,7 @@ class StewartPlant:
             tau, legs, stops,
         )  # fmt: skip
         if self._frames.state is not st:  # the frames of st came with the contact
-            self._frames = self._frames_from(st, frames)
+            self._frames = _StateFrames(st, frames)  # views made on first use
         result = contact.result_of(out, engaged, status, gap, f_max, energy)
         if not finite:
             _input(leg_forces, N_LEGS, "leg_forces")  # raises with the reason
@@ -481,25 +490,13 @@ class StewartPlant:
         fr = self._frames
         st = self._state
         if fr.state is not st:
-            fr = self._frames = self._frames_of(st)
-        return fr
-
-    def _frames_of(self, st: PlantSnapshot) -> _StateFrames:
-        rows = np.empty((9, 3))
-        state_frames(
-            st.q, st.v, self._ff_q, self._ff_v, self._R0, self._p0, self._face_in_platform, rows
-        )
-        return self._frames_from(st, rows)
-
-    @staticmethod
-    def _frames_from(st: PlantSnapshot, rows: np.ndarray) -> _StateFrames:
-        """The _StateFrames of ``st`` from :func:`robot.plant_kernel.state_frames`'s rows."""
-        fr = _StateFrames(st)
-        rows.setflags(write=False)  # the views below are read-only too
-        p, R, v, w, p_face, offset, v_face = rows[0], rows[1:4], *rows[4:]
-        fr.pose, fr.twist, fr.face, fr.face_offset = (p, R), (v, w), (p_face, R), offset
-        fr.face_twist = (v_face, w)
-        return fr
+            rows = np.empty((9, 3))
+            state_frames(
+                st.q, st.v, self._ff_q, self._ff_v, self._R0, self._p0, self._face_in_platform,
+                rows,
+            )  # fmt: skip
+            fr = self._frames = _StateFrames(st, rows)
+        return fr.views()
 
     def platform_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Platform frame (p [m], R) in the world (read-only arrays)."""
@@ -589,6 +586,6 @@ class StewartPlant:
         """Platform pose of the configuration ``q``, from the per-state cache when ``q`` is the
         configuration of the current or the previous state."""
         for fr in (self._frames, self._prev_frames):
-            if fr.pose is not None and fr.state.q is q:
-                return fr.pose
+            if fr.state is not None and fr.state.q is q:
+                return fr.views().pose
         return self._chain.platform_pose(q)

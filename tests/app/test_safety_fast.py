@@ -197,7 +197,7 @@ def test_fast_kernel_is_exactly_the_closed_box_on_float_arrays():
             and np.all((-v <= x_dot) & (x_dot <= v) & (-v <= ld_dot) & (ld_dot <= v))
             and np.all((-f <= u) & (u <= f))
         )
-        assert safety._inside(b, x, x_dot, l_d, ld_dot, u) == box
+        assert safety.all_inside_kernel(b, x, x_dot, l_d, ld_dot, u) == box
 
 
 @pytest.mark.parametrize(

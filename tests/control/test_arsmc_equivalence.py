@@ -181,7 +181,7 @@ def test_bad_step_raises_and_returns_no_new_state():
 
 
 def test_compiled_law_equals_the_interpreted_function():
-    """arsmc._legs is arsmc._legs_py compiled: same results on seeded legs (clip bounds,
+    """arsmc.arsmc_legs is arsmc.arsmc_legs_py compiled: same results on seeded legs (clip bounds,
     saturated sigmoid, non-finite input included)."""
     rng = np.random.default_rng(21)
     for trial in range(400):
@@ -193,8 +193,8 @@ def test_compiled_law_equals_the_interpreted_function():
         rates = 10.0 ** rng.uniform(2, 7), 10.0 ** rng.uniform(3, 8)  # a / 2, upsilon dt
         gains = (20.0, 2000.0, 5.0, *rates, 1.0, 100.0)
         out_c, out_p = [np.full(n, -1.0) for _ in range(3)], [np.full(n, -1.0) for _ in range(3)]
-        finite_c = arsmc._legs(*legs, m_hat, *gains, *out_c)
-        finite_p = arsmc._legs_py(*legs, m_hat, *gains, *out_p)
+        finite_c = arsmc.arsmc_legs(*legs, m_hat, *gains, *out_c)
+        finite_p = arsmc.arsmc_legs_py(*legs, m_hat, *gains, *out_p)
         assert finite_c == finite_p == bool(np.all(np.isfinite(legs)))
         if finite_p:
             for got, want in zip(out_c, out_p, strict=True):

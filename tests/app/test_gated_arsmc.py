@@ -1,0 +1,91 @@
+"""app/gated_arsmc.py's fused substep against the general path it short-cuts: the gate's
+definitions (app.safety) around control.arsmc.arsmc_step. It may answer OK only where the
+general path lets the same forces through, and then with exactly its forces and state."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from app.gated_arsmc import OK, gated_arsmc
+from app.loop import DockingLoop, LoopConfig
+from app.messages import Command
+from app.safety import GateLimits, SafetyParams, gate_violation, substep_violation
+from control.arsmc import ArsmcParams, ArsmcState, arsmc_step, kernel_gains
+from control.errors import ControlError
+from robot.geometry import StewartGeometry
+
+G = StewartGeometry()
+LIM = GateLimits.for_geometry(G, SafetyParams())
+PARAMS = ArsmcParams.paper_defaults()
+DT = 1e-3
+ZERO6 = np.zeros(6)
+
+
+def _general(x, x_dot, l_d, ld_dot, l_dd, u_ff, m_hat):
+    """(u, s, Mhat) when the general path lets the command through, else None."""
+    if substep_violation(LIM, x, x_dot, None, l_d, ld_dot) is not None:
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            u, state, s = arsmc_step(
+                PARAMS, ArsmcState(m_hat), x, x_dot, l_d, ld_dot, l_dd, u_ff, DT
+            )
+    except ControlError:
+        return None
+    if gate_violation(LIM, u, l_d, ld_dot) is not None:
+        return None
+    return u, s, state.m_hat
+
+
+def _inputs(rng):
+    mid = 0.5 * (LIM.length_min + LIM.length_max)
+    half = 0.5 * (LIM.length_max - LIM.length_min)
+    x = mid + half * rng.uniform(-1.05, 1.05, 6)
+    l_d = x + rng.normal(scale=2e-3, size=6)
+    x_dot = LIM.max_speed * rng.uniform(-1.05, 1.05, 6)
+    ld_dot = x_dot + rng.normal(scale=0.01, size=6)
+    l_dd = rng.normal(scale=0.5, size=6)
+    u_ff = rng.normal(scale=0.6 * LIM.max_force, size=6)
+    m_hat = rng.uniform(PARAMS.m_min, PARAMS.m_max, 6)
+    arrays = [x, x_dot, l_d, ld_dot, l_dd, u_ff, m_hat]
+    if rng.random() < 0.1:
+        arrays[int(rng.integers(7))][int(rng.integers(6))] = rng.choice([np.nan, np.inf])
+    return arrays
+
+
+def test_fused_answer_equals_the_general_path():
+    rng = np.random.default_rng(31)
+    counts = {"ok": 0, "refused": 0}
+    for _ in range(6000):
+        args = _inputs(rng)
+        out = [np.full(6, -1.0) for _ in range(3)]
+        status = gated_arsmc(LIM._bounds, *args, ZERO6, *kernel_gains(PARAMS, DT), *out)
+        ref = _general(*args)
+        assert (status == OK) == (ref is not None), (status, args)
+        if ref is None:
+            counts["refused"] += 1
+            continue
+        counts["ok"] += 1
+        for got, want in zip(out, ref, strict=True):  # u, s, Mhat: the same arithmetic
+            np.testing.assert_array_equal(got, want)
+    assert counts["ok"] > 1000 and counts["refused"] > 1000, counts
+
+
+@pytest.mark.parametrize("t_start", [0.5, 9.0])
+def test_loop_with_and_without_the_fast_path_runs_the_same(t_start):
+    """A docking stretch (approach, then pins in the holes) with the fused path and with the
+    general path alone: the same plant states to the bit."""
+    loops = [DockingLoop(LoopConfig(scenario="docking")) for _ in range(2)]
+    loops[1]._fast_arsmc = lambda *a: None
+    for loop in loops:
+        loop.submit(Command.make("run"))
+    for _ in range(round(t_start / 0.005) + 100):
+        for loop in loops:
+            loop.tick()
+    a, b = (loop.plant.snapshot() for loop in loops)
+    for name in a._fields:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    np.testing.assert_array_equal(loops[0].arsmc.state.m_hat, loops[1].arsmc.state.m_hat)
+    assert loops[0].faults == loops[1].faults == []
