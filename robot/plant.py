@@ -52,7 +52,7 @@ from robot.errors import PlantDivergedError, RobotError
 from robot.geometry import StewartGeometry
 from robot.kinematics import jacobian
 from robot.pin_model import N_LEGS, ChainModel
-from robot.plant_kernel import all_finite, generalized_forces, state_frames
+from robot.plant_kernel import all_finite, generalized_forces, load_wrench, state_frames
 from robot.plant_params import PayloadSpec, SimulationParams, TruePlantParams
 from robot.reachability import require_reachable
 
@@ -248,6 +248,8 @@ class StewartPlant:
             self._face_in_platform.tolist(),
             self._com_in_platform.tolist(),
         )
+        self._load_rows = np.array(self._load_points)  # sensor origin, face, load com
+        self._load_inertia = np.asarray(self.payload.inertia, dtype=float)
         self._check_every = self.sim.check_every
         self._nv = self._chain.model.nv
         self._frames = _StateFrames(None)
@@ -268,6 +270,7 @@ class StewartPlant:
             generalized_forces(np.zeros(6), wrench, st.q, st.v, *args, *out)
         self._state_frames()
         self._chain.close_loops(st.q)  # read-only, as in the check
+        self.load_wrench_in_sensor()
 
     def warm_contact_step(self, contact, p_fixed, R_fixed) -> None:
         """Compile (or load) :meth:`step_in_contact`'s kernel for ``contact`` now, with the
@@ -581,6 +584,19 @@ class StewartPlant:
             face_wrench_world=st.face_wrench_world,
             payload=self.payload,
         )
+
+    def load_wrench_in_sensor(self) -> np.ndarray:
+        """The true wrench (6,) [N, N*m] the load exerts on the sensor, at its origin, sensor
+        axes, at the instant of :meth:`load_motion`: equal (to round-off) to
+        ``robot.sensor.load_wrench_in_sensor(self.load_motion())``, in one compiled call
+        (:func:`robot.plant_kernel.load_wrench`, ~2 us against ~20 us)."""
+        st = self._state
+        out = np.empty(6)
+        load_wrench(
+            st.prev_q, st.prev_v, st.ddq, self._ff_q, self._ff_v, self._R0, self._load_rows,
+            self._gravity, st.face_wrench_world, self.payload.mass, self._load_inertia, out,
+        )  # fmt: skip
+        return out
 
     def _pose_of(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Platform pose of the configuration ``q``, from the per-state cache when ``q`` is the

@@ -235,10 +235,78 @@ def close_loops(
     return math.sqrt(worst)
 
 
+@njit(cache=True, nogil=True)
+def load_wrench(
+    q: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    ff_q: int,
+    ff_v: int,
+    R0: np.ndarray,
+    points: np.ndarray,
+    gravity: np.ndarray,
+    face_wrench: np.ndarray,
+    mass: float,
+    inertia: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Fill ``out`` (6,) with the wrench [N, N*m] the load beyond the flange exerts ON the
+    sensor, at its origin, sensor axes (parallel to the platform's), for the configuration
+    ``q``, body velocity ``v`` and acceleration ``a`` of the platform free-flyer (indices
+    ff_q, ff_v; R0 its joint placement's rotation).
+
+    Newton-Euler of robot/sensor.py in platform axes: ``points`` (3, 3) rows sensor origin o,
+    end-face centre f and load centre of mass c [m]; a_c = a + w' x c + w x (v + w x c) (the
+    classical acceleration of c from the body twist and its rate); with G = m (R^T g - a_c)
+    and the face wrench (F, T) rotated by R^T::
+
+        F_s = G + F,  T_s = (c - o) x G + T + (f - o) x F - (I w' + w x I w)
+
+    ``inertia`` (3,) the principal moments about c [kg*m^2] in sensor axes.
+    """
+    R = platform_rotation(q, ff_q, R0)
+    vx, vy, vz = v[ff_v], v[ff_v + 1], v[ff_v + 2]
+    wx, wy, wz = v[ff_v + 3], v[ff_v + 4], v[ff_v + 5]
+    ax, ay, az = a[ff_v], a[ff_v + 1], a[ff_v + 2]
+    dx, dy, dz = a[ff_v + 3], a[ff_v + 4], a[ff_v + 5]
+    rx, ry, rz = points[2, 0], points[2, 1], points[2, 2]
+    ux, uy, uz = vx + (wy * rz - wz * ry), vy + (wz * rx - wx * rz), vz + (wx * ry - wy * rx)
+    acx = ax + (dy * rz - dz * ry) + (wy * uz - wz * uy)
+    acy = ay + (dz * rx - dx * rz) + (wz * ux - wx * uz)
+    acz = az + (dx * ry - dy * rx) + (wx * uy - wy * ux)
+    g0, g1, g2 = gravity[0], gravity[1], gravity[2]
+    F0, F1, F2 = face_wrench[0], face_wrench[1], face_wrench[2]
+    T0, T1, T2 = face_wrench[3], face_wrench[4], face_wrench[5]
+    gx = mass * ((R[0, 0] * g0 + R[1, 0] * g1 + R[2, 0] * g2) - acx)
+    gy = mass * ((R[0, 1] * g0 + R[1, 1] * g1 + R[2, 1] * g2) - acy)
+    gz = mass * ((R[0, 2] * g0 + R[1, 2] * g1 + R[2, 2] * g2) - acz)
+    Fx = R[0, 0] * F0 + R[1, 0] * F1 + R[2, 0] * F2
+    Fy = R[0, 1] * F0 + R[1, 1] * F1 + R[2, 1] * F2
+    Fz = R[0, 2] * F0 + R[1, 2] * F1 + R[2, 2] * F2
+    Tx = R[0, 0] * T0 + R[1, 0] * T1 + R[2, 0] * T2
+    Ty = R[0, 1] * T0 + R[1, 1] * T1 + R[2, 1] * T2
+    Tz = R[0, 2] * T0 + R[1, 2] * T1 + R[2, 2] * T2
+    cx, cy, cz = rx - points[0, 0], ry - points[0, 1], rz - points[0, 2]
+    fx, fy, fz = (
+        points[1, 0] - points[0, 0],
+        points[1, 1] - points[0, 1],
+        points[1, 2] - points[0, 2],
+    )
+    ix, iy, iz = inertia[0], inertia[1], inertia[2]
+    hx, hy, hz = ix * wx, iy * wy, iz * wz  # angular momentum I w about the centre of mass
+    out[0] = gx + Fx
+    out[1] = gy + Fy
+    out[2] = gz + Fz
+    out[3] = (cy * gz - cz * gy) + Tx + (fy * Fz - fz * Fy) - (ix * dx + (wy * hz - wz * hy))
+    out[4] = (cz * gx - cx * gz) + Ty + (fz * Fx - fx * Fz) - (iy * dy + (wz * hx - wx * hz))
+    out[5] = (cx * gy - cy * gx) + Tz + (fx * Fy - fy * Fx) - (iz * dz + (wx * hy - wy * hx))
+
+
 __all__ = [
     "all_finite",
     "close_loops",
     "generalized_forces",
+    "load_wrench",
     "platform_rotation",
     "quaternion_matrix",
     "state_frames",

@@ -167,11 +167,15 @@ class SixAxisSensor:
 
     def read(self, plant) -> SensorSample | None:
         """The sample for the plant's current time: a new one when ``plant.time`` is on a
-        sample boundary not sampled yet, else the previous one (None before the first)."""
+        sample boundary not sampled yet, else the previous one (None before the first).
+
+        The true wrench is the plant's compiled :meth:`robot.plant.StewartPlant.
+        load_wrench_in_sensor`, equal to :func:`load_wrench_in_sensor` of its
+        ``load_motion()`` to round-off (tests/robot/test_sensor.py)."""
         t = float(plant.time)
         k = round(t / self.params.period)
         if abs(t - k * self.params.period) <= _TIME_TOL and k != self._last_index:
-            self._last = self._sample(load_wrench_in_sensor(plant.load_motion()), t)
+            self._last = self._sample(plant.load_wrench_in_sensor(), t)
             self._last_index = k
         return self._last
 

@@ -221,3 +221,20 @@ def test_bad_parameters_are_refused():
         SensorParams(period=0.0)
     with pytest.raises(RobotError):
         SixAxisSensor(rng=42)
+
+
+def test_compiled_load_wrench_equals_newton_euler_of_the_load_motion():
+    """StewartPlant.load_wrench_in_sensor (compiled) against load_wrench_in_sensor of
+    load_motion(), over a violent run with a face wrench and a payload off its nominal."""
+    params = TruePlantParams()
+    for pose in TILTS:
+        plant = StewartPlant(GEOMETRY, params)
+        p, R = pose_to_matrix(pose)
+        plant.reset(p, R, np.array([0.03, -0.02, 0.01]), np.array([0.3, -0.2, 0.25]))
+        rng = np.random.default_rng(11)
+        for k in range(60):
+            forces = np.array([900.0, 600.0, 750.0, 820.0, 700.0, 650.0]) + rng.normal(0, 300, 6)
+            plant.step(forces, rng.normal(scale=40.0, size=6) if k % 2 else None)
+            want = load_wrench_in_sensor(plant.load_motion())
+            got = plant.load_wrench_in_sensor()
+            np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-11 * np.abs(want).max())
