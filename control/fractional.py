@@ -66,6 +66,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from control.errors import ParameterError
 from control.mittag_leffler import mittag_leffler
@@ -75,6 +76,7 @@ __all__ = [
     "FractionalState",
     "SoeKernel",
     "fractional_step",
+    "fractional_step_numpy",
     "initial_state",
     "make_plan",
     "mittag_leffler",
@@ -335,7 +337,62 @@ def fractional_step(
     plan: FractionalPlan, state: FractionalState, damping: np.ndarray, force: np.ndarray
 ) -> FractionalState:
     """Advance one tick h. damping K_D >= 0 [N*s^gamma/m or N*m*s^gamma/rad] and force Q
-    [N or N*m], both (n_axes,), are held over the tick. Hot path: no validation here."""
+    [N or N*m], both (n_axes,) float arrays, are held over the tick. Hot path: no validation
+    here. Compiled (:func:`_step_kernel`, ~2 us against ~14 us for
+    :func:`fractional_step_numpy`, which it equals to round-off)."""
+    z, acc, hist = np.empty_like(state.z), np.empty(plan.n_axes), np.empty_like(state.hist)
+    _step_kernel(
+        state.z, state.hist, damping, force, plan.w_hist, plan.m_col, plan.k_lin, plan.c_lin,
+        plan.ones, plan.stiffness, plan.inv_hs, plan.decay_tick, plan.feed, plan.advance,
+        z, acc, hist,
+    )  # fmt: skip
+    return FractionalState(z, acc, hist, state.steps + 1)
+
+
+@njit(cache=True, nogil=True)
+def _step_kernel(z, hist, damping, force, w_hist, m_col, k_lin, c_lin, ones, stiffness, inv_hs,
+                 decay_tick, feed, advance, z_out, acc_out, hist_out):  # fmt: skip
+    """:func:`fractional_step_numpy`'s arithmetic axis by axis, into z_out (2, n), acc_out
+    (n,) and hist_out (2, n, N); the number of substeps m is w_hist.shape[2] (1 or 2)."""
+    n, n_nodes, m = z.shape[1], decay_tick.shape[0], w_hist.shape[2]
+    ys = np.empty(m + 1)
+    known = np.empty(m)
+    for i in range(n):
+        x, v, kd = z[0, i], z[1, i], damping[i]
+        for j in range(m):  # memory terms seen by substep j: M hv_j + K_D hx_j
+            hv = 0.0
+            hx = 0.0
+            for k in range(n_nodes):
+                hv += hist[0, i, k] * w_hist[0, k, j]
+                hx += hist[1, i, k] * w_hist[1, k, j]
+            known[j] = m_col[i, 0] * hv + kd * hx
+        inv_den = ones[i] / (kd * k_lin[1, i] + c_lin[1, i])
+        resid = force[i] - stiffness[i] * x - (kd * k_lin[0, i] + c_lin[0, i]) * v
+        dv = (resid - known[0]) * inv_den
+        ys[0], ys[1] = v, dv
+        if m == 2:
+            lin2, lin3 = kd * k_lin[2, i] + c_lin[2, i], kd * k_lin[3, i] + c_lin[3, i]
+            dv = (resid - known[1] - lin2 * v - lin3 * dv) * inv_den
+            ys[2] = dv
+        acc_out[i] = dv * inv_hs[i]
+        for r in range(2):
+            zr = z[r, i]
+            for j in range(m + 1):
+                zr += advance[r, j] * ys[j]
+            z_out[r, i] = zr
+            for k in range(n_nodes):
+                fed = 0.0
+                for j in range(m + 1):
+                    fed += ys[j] * feed[r, j, k]
+                hist_out[r, i, k] = hist[r, i, k] * decay_tick[k] + fed
+
+
+def fractional_step_numpy(
+    plan: FractionalPlan, state: FractionalState, damping: np.ndarray, force: np.ndarray
+) -> FractionalState:
+    """Advance one tick h. damping K_D >= 0 [N*s^gamma/m or N*m*s^gamma/rad] and force Q
+    [N or N*m], both (n_axes,), are held over the tick. The numpy formulation, the reference
+    :func:`fractional_step` is tested against."""
     x, v = state.z
     mem = state.hist @ plan.w_hist  # (2, n_axes, m): memory terms seen by each substep
     known = plan.m_col * mem[0] + damping[:, None] * mem[1]  # M hv_i + K_D hx_i

@@ -306,3 +306,27 @@ def test_initial_state_rejects_bad_shapes_and_values():
         fr.initial_state(plan, x0=[1.0])
     with pytest.raises(ParameterError):
         fr.initial_state(plan, v0=[0.0, float("nan")])
+
+
+@pytest.mark.parametrize("substeps", [1, 2])
+@pytest.mark.parametrize("beta, gamma", [(1.2, 0.9), (1.7, 0.3), (2.0, 1.0)])
+def test_compiled_step_equals_the_numpy_formulation(substeps, beta, gamma):
+    """fractional_step (compiled) against fractional_step_numpy over 3000 ticks of six axes
+    with variable damping, a switching force and a stiff (zero) axis, both fed their own
+    state: the same trajectory to round-off."""
+    mass = np.array([5.0, 5.0, 5.0, 0.2, 0.2, 0.2])
+    plan = fr.make_plan(mass, np.array([8.0, 0.0, 8.0, 1.0, 0.5, 0.0]), beta, gamma, H, substeps)
+    rng = np.random.default_rng(substeps)
+    new = ref = fr.initial_state(plan, rng.normal(size=6) * 1e-3, rng.normal(size=6) * 1e-2)
+    for i in range(3000):
+        kd = 5.0 * (1.0 - np.tanh(rng.uniform(0, 2, 6)))
+        q = np.where(i % 700 < 350, 20.0, -20.0) * np.array([1, 1, 1, 0.1, 0.1, 0]) + rng.normal(
+            size=6
+        )
+        new = fr.fractional_step(plan, new, kd, q)
+        ref = fr.fractional_step_numpy(plan, ref, kd, q)
+        assert new.steps == ref.steps
+    scale = np.abs(ref.z).max()
+    np.testing.assert_allclose(new.z, ref.z, rtol=0.0, atol=1e-12 * scale)
+    np.testing.assert_allclose(new.acc, ref.acc, rtol=0.0, atol=1e-10 * np.abs(ref.acc).max())
+    np.testing.assert_allclose(new.hist, ref.hist, rtol=0.0, atol=1e-12 * np.abs(ref.hist).max())
