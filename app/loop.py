@@ -533,23 +533,22 @@ class DockingLoop:
         taus = self._substep_times
         lengths = ref.lengths + taus * ref.rates + (0.5 * taus * taus) * ref.accelerations
         rates = ref.rates + taus * ref.accelerations
+        gated, injected, step = self._gated_command, self.injector.wrench, plant.step_in_contact
+        model, docking = self.contact, self.docking_params
         for k in range(cfg.n_sub):
-            tau = k * h
-            l_d, ld_dot = lengths[k], rates[k]
+            t = t0 + k * h
             x, x_dot = plant.leg_lengths, plant.leg_velocities
-            u, l_d, ld_dot = self._gated_command(x, x_dot, l_d, ld_dot, ref, dyn, t0 + tau)
+            u, _, _ = gated(x, x_dot, lengths[k], rates[k], ref, dyn, t)
             self._u = u
             try:  # contact at the state this step starts from, its wrench + the injected one
-                contact = plant.step_in_contact(
-                    u, self.injector.wrench(t0 + tau), self.contact, p_fix, R_fix
-                )
+                contact = step(u, injected(t), model, p_fix, R_fix)
             except PlantDivergedError:
                 self._fault("plant_diverged")
                 break
             except RobotError:
                 self._fault("command_rejected")
                 break
-            self.phase = next_phase(self.phase, contact, self.docking_params)
+            self.phase = next_phase(self.phase, contact, docking)
         return (contact.wrench if contact is not None else _ZERO6), contact
 
     def _gated_command(self, x, x_dot, l_d, ld_dot, ref, dyn, t):

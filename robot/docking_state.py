@@ -83,13 +83,12 @@ def next_phase(phase: DockingPhase, diagnostics, params: DockingParams) -> Docki
         raise RobotError("max_contact_force must be finite")
     if phase is DockingPhase.RIGID_COLLISION or force > params.force_limit:
         return DockingPhase.RIGID_COLLISION
-    engaged = np.asarray(diagnostics.engaged, dtype=bool)
-    if bool(diagnostics.faces_seated):
+    engaged = np.asarray(diagnostics.engaged, dtype=bool).tolist()  # a few pins: Python bools
+    if bool(diagnostics.faces_seated) and all(engaged):
         depth = np.asarray(diagnostics.insertion_depth, dtype=float)
-        full = depth >= params.full_depth - params.depth_tolerance
-        if bool(full.all()) and bool(engaged.all()):
+        if bool((depth >= params.full_depth - params.depth_tolerance).all()):
             return DockingPhase.DOCKED
-    if bool(engaged.any()):
+    if any(engaged):
         return DockingPhase.INSERTING
     if force > params.contact_force_threshold:
         return DockingPhase.CONTACT

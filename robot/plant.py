@@ -71,11 +71,6 @@ def _as_slice(idx: np.ndarray):
     return idx
 
 
-def _readonly(*arrays: np.ndarray) -> None:
-    for a in arrays:
-        a.setflags(write=False)
-
-
 class _StateFrames:
     """World-axes pose and twist of the platform and end face for one (immutable) state: the
     rows of :func:`robot.plant_kernel.state_frames`, turned into read-only views on first use
@@ -241,6 +236,8 @@ class StewartPlant:
         self._prox = pin.ProximalSettings(1e-12, 0.0, 1)
         self._gravity = _frozen(self.params.gravity)
         self._face_in_platform = self.geometry.face_in_platform
+        # the plant's constants of contact_step_forces, in its argument order
+        self._force_args = (self._layout, self._limits, self._R0, self._p0, self._face_in_platform)
         self._sensor_in_platform = self.geometry.sensor_in_platform
         self._com_in_platform = self._sensor_in_platform + np.asarray(self.payload.com_in_sensor)
         self._load_points = (
@@ -360,9 +357,8 @@ class StewartPlant:
         wrench, tau = np.empty(6), np.zeros(self._nv)
         legs, stops = np.empty((3, 6)), np.zeros(6, dtype=bool)
         finite, status, gap, f_max, energy = contact_step_forces(
-            f_cmd, injected, st.q, st.v, self._layout, self._limits, self._R0, self._p0,
-            self._face_in_platform, consts, p_fixed, R_fixed, frames, out, engaged, wrench,
-            tau, legs, stops,
+            f_cmd, injected, st.q, st.v, *self._force_args, consts, p_fixed, R_fixed, frames,
+            out, engaged, wrench, tau, legs, stops,
         )  # fmt: skip
         if self._frames.state is not st:  # the frames of st came with the contact
             self._frames = _StateFrames(st, frames)  # views made on first use
@@ -389,7 +385,12 @@ class StewartPlant:
         q_new = pin.integrate(c.model, q, v_new * dt)
         if not all_finite(q_new, v_new):
             raise PlantDivergedError(f"plant state went non-finite at t = {self.time:.4f} s")
-        _readonly(q_new, v_new, ddq, stops)
+        q_new.setflags(write=False)
+        v_new.setflags(write=False)
+        ddq.setflags(write=False)
+        stops.setflags(write=False)
+        lam = c.data.lambda_c.copy()  # a view of Pinocchio's data: the next step rewrites it
+        lam.setflags(write=False)
         new = PlantSnapshot(
             st.step_count + 1,
             q_new,
@@ -402,7 +403,7 @@ class StewartPlant:
             f_stop,
             stops,
             wrench,
-            _frozen(c.data.lambda_c),
+            lam,
         )
         if new.step_count % self._check_every == 0:
             new = self._check_closure(new)
