@@ -37,11 +37,11 @@ from __future__ import annotations
 import threading
 from collections import deque
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 
 from app.gated_arsmc import OK as GATE_OK
-from app.gated_arsmc import gated_arsmc
 from app.injection import InjectionError, WrenchInjector
 from app.loop_config import MOTION_CONTROLLERS, LoopConfig, LoopError, TickRecord
 from app.reference import LegReference, leg_reference
@@ -55,6 +55,7 @@ from app.safety import (
     substep_violation,
 )
 from app.scenarios import Scenario, ScenarioError, make
+from app.substep_kernel import substep_forces
 from app.tuning import GAIN_RAMP_TICKS, blended_admittance, merged_admittance
 from app.world import DockingCell
 from control.admittance import AdmittanceController, AdmittanceParams
@@ -63,7 +64,14 @@ from control.errors import ControlError, SensorDataError
 from control.inverse_dynamics import InverseDynamicsParams, inverse_dynamics_step
 from control.sensing import SensingParams, SensingPipeline
 from robot.contact import ContactModel
-from robot.docking_state import DockingParams, DockingPhase, next_phase
+from robot.docking_state import (
+    PHASE_CODE,
+    PHASES,
+    DockingParams,
+    DockingPhase,
+    next_phase,
+    phase_thresholds,
+)
 from robot.errors import PlantDivergedError, RobotError
 from robot.geometry import StewartGeometry
 from robot.kinematics import matrix_to_pose
@@ -77,6 +85,39 @@ MOTION_BLEND_TIME = 0.2  # [s] a switch of motion controller blends the two leg 
 
 _ZERO6 = np.zeros(6)
 _ZERO6.setflags(write=False)
+
+
+class _BatchConstants(NamedTuple):
+    """What the batched substep kernel needs from the loop that does not change per tick."""
+
+    legs_at: np.ndarray  # int64 [first leg q index, first leg v index, stride]
+    l0: np.ndarray  # leg lengths at zero prismatic q [m]
+    bounds: np.ndarray  # the output gate's fast bounds
+    contact: tuple  # (packed constants, p_fixed, R_fixed)
+    thresholds: np.ndarray  # robot.docking_state.phase_thresholds
+    seat_tolerance: float  # [m]
+    out_size: int
+    n_pins: int
+
+    @classmethod
+    def of(cls, loop: DockingLoop) -> _BatchConstants | None:
+        """None when the gate's limits have no fast bounds (then every substep is general)."""
+        bounds = loop.gate_limits._bounds
+        if bounds is None:
+            return None
+        layout = loop.plant.force_constants[0]  # [first q, first v, stride, ff_q, ff_v]
+        consts, n_pins, size = loop.contact.kernel_inputs
+        p_fix, R_fix = loop.fixed_face
+        return cls(
+            np.ascontiguousarray(layout[:3], dtype=np.int64),
+            np.ascontiguousarray(loop.plant.chain.l0, dtype=float),
+            bounds,
+            (consts, p_fix, R_fix),
+            phase_thresholds(loop.docking_params),
+            float(loop.contact.params.seat_tolerance),
+            size,
+            n_pins,
+        )
 
 
 class DockingLoop:
@@ -104,7 +145,7 @@ class DockingLoop:
         self._blend: tuple[str, float] | None = None  # (previous motion, start time)
         self._adm_ramp = None  # (old params, new params, start tick)
         self.arsmc = ArsmcController(arsmc or ArsmcParams.paper_defaults())
-        self._arsmc_gains = (None, ())  # (params, kernel_gains) of the gated fast path
+        self._arsmc_gains = (None, None)  # (params, kernel_gains array) of the batched path
         self.inverse_dynamics = inverse_dynamics or InverseDynamicsParams.paper_defaults()
         self.nominal = NominalModel(self.geometry, cache_tolerance=1e-4)
         self.contact = ContactModel(self.cell.segments)
@@ -120,14 +161,9 @@ class DockingLoop:
         check_pose(self.geometry, warm.p, warm.R, margin=self.config.reference_margin)
         self.injector = WrenchInjector()
         self.gate_limits = GateLimits.for_geometry(self.geometry, self.config.safety)
-        if self.gate_limits._bounds is not None:  # the gated ARSMC kernel, nothing advanced
-            gated_arsmc(
-                self.gate_limits._bounds, self.plant.leg_lengths, self.plant.leg_velocities,
-                warm.lengths, warm.rates, warm.accelerations,
-                self.nominal.leg_dynamics(warm.p, warm.R).gravity_forces,
-                self.arsmc.state.m_hat, _ZERO6, *kernel_gains(self.arsmc.params, cfg.plant_dt),
-                np.empty(6), np.empty(6), np.empty(6),
-            )  # fmt: skip
+        self._batch_constants = _BatchConstants.of(self)
+        if self._batch_constants is not None:
+            self._warm_batched(warm)
         self._home_lengths = self.geometry.home_leg_lengths
         self._half_stroke = 0.5 * self.geometry.stroke
         self.overrun_watchdog = OverrunWatchdog(self.config.safety.overrun_limit)
@@ -524,18 +560,42 @@ class DockingLoop:
             return self._hold_reference(self.hold_pose)
         return ref
 
+    def _warm_batched(self, warm: LegReference) -> None:
+        """Compile (or load) the batched substep's kernel now, for both kinds of plant state
+        it sees (the snapshot's read-only arrays, run_steps' own); nothing is advanced."""
+        fc, n = self._batch_constants, self.config.n_sub
+        st = self.plant.snapshot()
+        rows = np.tile(warm.lengths, (n, 1)), np.zeros((n, 6))
+        gains = np.array(kernel_gains(self.arsmc.params, self.config.plant_dt))
+        u_ff = self.nominal.leg_dynamics(warm.p, warm.R).gravity_forces
+        for q, v in ((st.q, st.v), (st.q.copy(), st.v.copy())):
+            substep_forces(
+                q, v, 0, fc.legs_at, fc.l0, fc.bounds, *rows, warm.accelerations, u_ff, gains,
+                np.zeros((n, 6)), *self.plant.force_constants, *fc.contact, fc.thresholds,
+                fc.seat_tolerance, self.arsmc.state.m_hat.copy(), np.empty((2, 6)),
+                np.zeros(1, np.int64), np.empty(fc.out_size), np.empty(fc.n_pins, np.bool_),
+                np.empty(4), np.zeros(st.v.shape[0]), np.empty((3, 6)), np.zeros(6, bool),
+                np.empty(6),
+            )  # fmt: skip
+
     def _substeps(self, ref: LegReference, dyn, t0: float):
         cfg, plant = self.config, self.plant
         h = cfg.plant_dt
         p_fix, R_fix = self.fixed_face
-        contact = None
         # the leg reference at each substep: l + l' tau + l'' tau^2 / 2, l' + l'' tau (rows)
         taus = self._substep_times
         lengths = ref.lengths + taus * ref.rates + (0.5 * taus * taus) * ref.accelerations
         rates = ref.rates + taus * ref.accelerations
+        start, contact = 0, None
+        if self._safe_hold is None and self._blend is None and self.motion == "arsmc":
+            try:
+                start, contact = self._batched_substeps(ref, dyn, t0, lengths, rates)
+            except PlantDivergedError:
+                self._fault("plant_diverged")
+                return _ZERO6, None
         gated, injected, step = self._gated_command, self.injector.wrench, plant.step_in_contact
         model, docking = self.contact, self.docking_params
-        for k in range(cfg.n_sub):
+        for k in range(start, cfg.n_sub):  # the general path, substep by substep
             t = t0 + k * h
             x, x_dot = plant.leg_lengths, plant.leg_velocities
             u, _, _ = gated(x, x_dot, lengths[k], rates[k], ref, dyn, t)
@@ -551,6 +611,51 @@ class DockingLoop:
             self.phase = next_phase(self.phase, contact, docking)
         return (contact.wrench if contact is not None else _ZERO6), contact
 
+    def _batched_substeps(self, ref: LegReference, dyn, t0: float, lengths, rates):
+        """The substeps of the common case (ARSMC, no latched fault, no blend) in
+        :meth:`robot.plant.StewartPlant.run_steps`, each one compiled call
+        (app/substep_kernel.py), until done or until one the kernel does not pass, which is
+        left to the general path. Returns (substeps taken, the last one's ContactResult)."""
+        cfg, ctl, fc = self.config, self.arsmc, self._batch_constants
+        if fc is None:
+            return 0, None
+        n, h = cfg.n_sub, cfg.plant_dt
+        params, gains = self._arsmc_gains
+        if params is not ctl.params:  # retuned: the gains of the new parameters
+            gains = np.array(kernel_gains(ctl.params, h))
+            self._arsmc_gains = (ctl.params, gains)
+        wrench = self.injector.wrench
+        injected = np.array([wrench(t0 + k * h) for k in range(n)])
+        m_hat = ctl.state.m_hat.copy()
+        commanded, phase = np.empty((2, 6)), np.array([PHASE_CODE[self.phase]])
+        out, engaged, scalars = np.empty(fc.out_size), np.empty(fc.n_pins, np.bool_), np.empty(4)
+        head = (fc.legs_at, fc.l0, fc.bounds, lengths, rates, ref.accelerations, dyn.gravity_forces)
+        tail = (*fc.contact, fc.thresholds, fc.seat_tolerance, m_hat, commanded, phase, out,
+                engaged, scalars)  # fmt: skip
+        plant_constants = self.plant.force_constants
+
+        def forces(q, v, k, tau, legs, stops, step_wrench):
+            ok = substep_forces(
+                q, v, k, *head, gains, injected, *plant_constants, *tail, tau, legs, stops,
+                step_wrench,
+            ) == GATE_OK  # fmt: skip
+            if ok:
+                self.last_command = (commanded[0], lengths[k], rates[k])
+            return ok
+
+        try:
+            taken = self.plant.run_steps(n, forces)
+        finally:
+            self.phase = PHASES[int(phase[0])]
+        if not taken:
+            return 0, None
+        u, s = commanded[0].copy(), commanded[1].copy()
+        ctl.commit(m_hat, s)
+        self._u, self._sliding = u, s
+        self.last_command = (u, lengths[taken - 1], rates[taken - 1])
+        status, gap, f_max, energy = scalars.tolist()
+        return taken, self.contact.result_of(out, engaged, int(status), gap, f_max, energy)
+
     def _gated_command(self, x, x_dot, l_d, ld_dot, ref, dyn, t):
         """The motion controller's leg forces through the output gate (app/safety.py).
 
@@ -560,11 +665,6 @@ class DockingLoop:
         into the stroke) replaces the controller. Returns (u, l_d, ld_dot) as commanded.
         """
         lim = self.gate_limits
-        if self._safe_hold is None and self._blend is None and self.motion == "arsmc":
-            u = self._fast_arsmc(x, x_dot, l_d, ld_dot, ref, dyn)
-            if u is not None:
-                self.last_command = (u, l_d, ld_dot)
-                return u, l_d, ld_dot
         if self._safe_hold is None:
             bad = substep_violation(lim, x, x_dot, None, l_d, ld_dot)
             if bad is None:
@@ -592,33 +692,6 @@ class DockingLoop:
             )
         self.last_command = (u, l_d, ld_dot)
         return u, l_d, ld_dot
-
-    def _fast_arsmc(self, x, x_dot, l_d, ld_dot, ref, dyn) -> np.ndarray | None:
-        """ARSMC's forces when the legs, the reference and the forces are all inside the gate
-        (app/gated_arsmc.py, the controller state then advanced); None otherwise, nothing
-        changed, and the general path decides (and names the fault)."""
-        bounds = self.gate_limits._bounds
-        if bounds is None:
-            return None
-        ctl = self.arsmc
-        m_hat = ctl.state.m_hat
-        u, s, m_new = np.empty(6), np.empty(6), np.empty(6)
-        params, gains = self._arsmc_gains
-        if params is not ctl.params:  # retuned: the gains of the new parameters
-            gains = kernel_gains(ctl.params, self.config.plant_dt)
-            self._arsmc_gains = (ctl.params, gains)
-        try:
-            status = gated_arsmc(
-                bounds, x, x_dot, l_d, ld_dot, ref.accelerations, dyn.gravity_forces, m_hat,
-                _ZERO6, *gains, u, s, m_new,
-            )  # fmt: skip
-        except TypeError:  # not (6,) float arrays: the general path decides
-            return None
-        if status != GATE_OK:
-            return None
-        ctl.commit(m_new, s)
-        self._sliding = s
-        return u
 
     def _motion_step(self, motion, x, x_dot, l_d, ld_dot, ref, dyn, h) -> np.ndarray:
         if motion == "arsmc":

@@ -1,6 +1,6 @@
 """Fault-injection suite: every injected fault must reach the safe state, and an independent
-output monitor counts unsafe leg commands reaching the plant (``plant.step`` or
-``plant.step_in_contact``).
+output monitor counts unsafe leg commands reaching the plant (``plant.step``,
+``plant.step_in_contact`` or each step of ``plant.run_steps``).
 
 Run: ``python benchmarks/fault_suite.py [--no-console]`` (or ``stewart-dock bench fault-suite``)
 
@@ -55,8 +55,8 @@ class CaseResult:
 
 
 class OutputMonitor:
-    """Wraps ``loop.plant.step`` and ``step_in_contact`` and counts unsafe leg commands (see
-    the module docstring)."""
+    """Wraps the plant's steps (``step``, ``step_in_contact``, each of ``run_steps``) and
+    counts unsafe leg commands (see the module docstring)."""
 
     def __init__(self, loop: DockingLoop) -> None:
         g = loop.geometry
@@ -68,7 +68,7 @@ class OutputMonitor:
         self.unsafe = 0
         self.reasons: list[str] = []
         plant = loop.plant
-        inner, inner_contact = plant.step, plant.step_in_contact
+        inner, inner_contact, inner_run = plant.step, plant.step_in_contact, plant.run_steps
 
         def step(leg_forces, face_wrench_world=None):
             self._check(leg_forces)
@@ -78,7 +78,16 @@ class OutputMonitor:
             self._check(leg_forces)
             return inner_contact(leg_forces, *args)
 
-        plant.step, plant.step_in_contact = step, step_in_contact
+        def run_steps(n, forces):  # the batched substeps: check each step's command
+            def checked(*args):
+                take = forces(*args)
+                if take:
+                    self._check(loop.last_command[0])
+                return take
+
+            return inner_run(n, checked)
+
+        plant.step, plant.step_in_contact, plant.run_steps = step, step_in_contact, run_steps
 
     def _bad(self, why: str) -> None:
         self.unsafe += 1
@@ -219,14 +228,14 @@ def _target(pose_change: Callable[[np.ndarray], np.ndarray]):
 def _motion(change: Callable[[np.ndarray], np.ndarray]):
     """Corrupt the motion controller's output (a bug or a corrupted controller state).
 
-    The loop's fused fast path (app/gated_arsmc.py) runs ARSMC and the output gate in one
-    compiled call, with no seam between them to corrupt; it is switched off here so that the
-    corrupted output goes through the general path's gate. ``arsmc_state_cases`` corrupts
-    what the fused path does read."""
+    The loop's batched substeps (app/substep_kernel.py) run ARSMC and the output gate in one
+    compiled call, with no seam between them to corrupt; they are switched off here so that
+    the corrupted output goes through the general path's gate. ``arsmc_state_cases``
+    corrupts what the batched path does read."""
 
     def install(loop: DockingLoop) -> None:
         good = loop._motion_step
-        loop._fast_arsmc = lambda *a: None
+        loop._batched_substeps = lambda *a: (0, None)
         loop._motion_step = lambda *a: change(np.array(good(*a), dtype=float))
 
     return install
@@ -407,17 +416,31 @@ def divergence_cases() -> list[CaseResult]:
         plant = loop.plant
         state = {"n": 0}
 
-        def diverging(good):  # the second plant step of either kind diverges
+        def second_step_diverges() -> None:
+            state["n"] += 1
+            if state["n"] == 2:
+                raise PlantDivergedError("injected: loop-closure residual over its bound")
+
+        def diverging(good):  # the second plant step of any kind diverges
             def step(*args):
-                state["n"] += 1
-                if state["n"] == 2:
-                    raise PlantDivergedError("injected: loop-closure residual over its bound")
+                second_step_diverges()
                 return good(*args)
 
             return step
 
+        def run_steps(n, forces):  # each batched step counts
+            def counted(*args):
+                take = forces(*args)
+                if take:
+                    second_step_diverges()
+                return take
+
+            return good_run(n, counted)
+
+        good_run = plant.run_steps
         plant.step = diverging(plant.step)
         plant.step_in_contact = diverging(plant.step_in_contact)
+        plant.run_steps = run_steps
 
     return [watch("plant diverges", warm_loop(), once, ("plant_diverged",), 1)]
 

@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from robot.checks import require_number
 from robot.errors import RobotError
@@ -93,6 +94,54 @@ def next_phase(phase: DockingPhase, diagnostics, params: DockingParams) -> Docki
     if force > params.contact_force_threshold:
         return DockingPhase.CONTACT
     return DockingPhase.APPROACH
+
+
+# the phases by code, for compiled callers (:func:`next_phase_code`)
+PHASES = (
+    DockingPhase.APPROACH,
+    DockingPhase.CONTACT,
+    DockingPhase.INSERTING,
+    DockingPhase.DOCKED,
+    DockingPhase.RIGID_COLLISION,
+)
+PHASE_CODE = {phase: code for code, phase in enumerate(PHASES)}
+
+
+def phase_thresholds(params: DockingParams) -> np.ndarray:
+    """[force_limit, contact_force_threshold, full_depth - depth_tolerance] for
+    :func:`next_phase_code`."""
+    return np.array(
+        [params.force_limit, params.contact_force_threshold, params.full_depth - params.depth_tolerance]
+    )
+
+
+@njit(cache=True, nogil=True)
+def next_phase_code(code, max_force, depth, engaged, seated, thresholds) -> int:
+    """:func:`next_phase` on codes (index into :data:`PHASES`), for a compiled substep:
+    ``max_force`` [N], ``depth`` (n,) [m], ``engaged`` (n,) bool, ``seated`` bool of the
+    contact, ``thresholds`` from :func:`phase_thresholds` (a finite force is the caller's
+    to ensure)."""
+    if code == 4 or max_force > thresholds[0]:
+        return 4
+    n = engaged.shape[0]
+    any_engaged, all_engaged = False, True
+    for i in range(n):
+        if engaged[i]:
+            any_engaged = True
+        else:
+            all_engaged = False
+    if seated and all_engaged:
+        full = True
+        for i in range(n):
+            if not depth[i] >= thresholds[2]:
+                full = False
+        if full:
+            return 3
+    if any_engaged:
+        return 2
+    if max_force > thresholds[1]:
+        return 1
+    return 0
 
 
 @dataclass

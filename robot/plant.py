@@ -371,43 +371,87 @@ class StewartPlant:
         self._advance(st, tau, legs, stops, wrench)
         return result
 
+    @property
+    def force_constants(self) -> tuple[np.ndarray, ...]:
+        """(layout, limits, R0, p0, face): the plant's constants of
+        :func:`robot.plant_kernel.generalized_forces` / :func:`robot.contact_step.
+        contact_step_forces`, in their argument order after q and v (read-only)."""
+        return self._force_args
+
+    def run_steps(self, n: int, forces) -> int:
+        """Take up to ``n`` steps whose forces the caller computes: the batched :meth:`step`
+        of a caller whose forces are compiled (the docking loop's substeps).
+
+        Before each step, ``forces(q, v, k, tau, legs, stops, wrench)`` gets the
+        configuration (nq,) and velocity (nv,) the step starts from and its index k, and fills
+        what :func:`robot.plant_kernel.generalized_forces` fills, with the plant's
+        :attr:`force_constants`: ``tau`` (nv,) (zeros on entry), ``legs`` (3, 6) actuator /
+        friction / end-stop forces [N], ``stops`` (6,) end-stop contact (False on entry), and
+        ``wrench`` (6,) the external wrench at the end face [N, N*m]; it returns True to take
+        the step, False to stop before it. Only the state after the last step is built as a
+        :class:`PlantSnapshot` (and at the loop-closure checks), which is what saves the time;
+        it equals what :meth:`step` would leave. Returns the number of steps taken. An
+        exception (from ``forces``, a divergence, a failed closure check) leaves the state
+        of the last step taken, as :meth:`step` would.
+        """
+        c = self._chain
+        model, data, cms, cds, prox = c.model, c.data, c.cms, c.cds, self._prox
+        dt, nv, every = self._dt, self._nv, self._check_every
+        st = self._state
+        q, v, count = st.q, st.v, st.step_count
+        last = None  # (prev_q, prev_v, ddq, legs, stops, wrench) of the last step taken
+        try:
+            for k in range(n):
+                tau, legs, stops = np.zeros(nv), np.empty((3, 6)), np.zeros(6, dtype=bool)
+                wrench = np.empty(6)
+                if not forces(q, v, k, tau, legs, stops, wrench):
+                    break
+                ddq = pin.constraintDynamics(model, data, q, v, tau, cms, cds, prox)
+                v_new = v + ddq * dt
+                q_new = pin.integrate(model, q, v_new * dt)
+                if not all_finite(q_new, v_new):
+                    raise PlantDivergedError(
+                        f"plant state went non-finite at t = {(count + 1) * dt:.4f} s"
+                    )
+                last = (q, v, ddq, legs, stops, wrench)
+                q, v, count = q_new, v_new, count + 1
+                if count % every == 0:  # checked (and maybe projected) like step() does
+                    self._commit(count, q, v, *last)
+                    last, q, v = None, self._state.q, self._state.v
+        finally:
+            if last is not None:
+                self._commit(count, q, v, *last)
+        return count - st.step_count
+
     def _advance(self, st: PlantSnapshot, tau, legs, stops, wrench) -> None:
         """Integrate one step from ``st`` under the generalized forces ``tau`` (nv,); ``legs``
         (3, 6) [N] actuator/friction/end-stop forces, ``stops`` (6,) end-stop contact and
-        ``wrench`` (6,) (read-only) are recorded in the new state."""
+        ``wrench`` (6,) are recorded in the new state."""
         c = self._chain
         q, v = st.q, st.v
-        legs.setflags(write=False)  # rows: actuator, friction, end-stop (read-only views)
-        f_act, f_fric, f_stop = legs
         ddq = pin.constraintDynamics(c.model, c.data, q, v, tau, c.cms, c.cds, self._prox)
         dt = self._dt
         v_new = v + ddq * dt
         q_new = pin.integrate(c.model, q, v_new * dt)
         if not all_finite(q_new, v_new):
             raise PlantDivergedError(f"plant state went non-finite at t = {self.time:.4f} s")
-        q_new.setflags(write=False)
-        v_new.setflags(write=False)
-        ddq.setflags(write=False)
-        stops.setflags(write=False)
-        lam = c.data.lambda_c.copy()  # a view of Pinocchio's data: the next step rewrites it
+        self._commit(st.step_count + 1, q_new, v_new, q, v, ddq, legs, stops, wrench)
+
+    def _commit(self, count, q, v, prev_q, prev_v, ddq, legs, stops, wrench) -> None:
+        """Make the state after step ``count`` (arrays made read-only; the constraint forces
+        copied from Pinocchio's data, which holds those of the last constraintDynamics call),
+        with the loop-closure check on its steps."""
+        for a in (q, v, prev_q, prev_v, ddq, legs, stops, wrench):  # batched: prev_q writable
+            a.setflags(write=False)
+        f_act, f_fric, f_stop = legs  # rows: actuator, friction, end-stop (read-only views)
+        lam = self._chain.data.lambda_c.copy()  # a view of Pinocchio's data: copy it
         lam.setflags(write=False)
         new = PlantSnapshot(
-            st.step_count + 1,
-            q_new,
-            v_new,
-            q,
-            v,
-            ddq,
-            f_act,
-            f_fric,
-            f_stop,
-            stops,
-            wrench,
-            lam,
+            count, q, v, prev_q, prev_v, ddq, f_act, f_fric, f_stop, stops, wrench, lam
         )
-        if new.step_count % self._check_every == 0:
+        if count % self._check_every == 0:
             new = self._check_closure(new)
-        self._prev_frames = self._frames  # the frames of ``st`` if computed (load_motion)
+        self._prev_frames = self._frames  # the frames of an earlier state, if computed
         self._state = new
 
     def _check_closure(self, new: PlantSnapshot) -> PlantSnapshot:

@@ -74,11 +74,12 @@ def test_fused_answer_equals_the_general_path():
 
 
 @pytest.mark.parametrize("t_start", [0.5, 9.0])
-def test_loop_with_and_without_the_fast_path_runs_the_same(t_start):
-    """A docking stretch (approach, then pins in the holes) with the fused path and with the
-    general path alone: the same plant states to the bit."""
+def test_loop_with_and_without_the_batched_path_runs_the_same(t_start):
+    """A docking stretch (approach, then pins in the holes) with the batched substeps
+    (app/substep_kernel.py in StewartPlant.run_steps) and with the general path alone, substep
+    by substep: the same plant states, ARSMC state, phase and records to the bit."""
     loops = [DockingLoop(LoopConfig(scenario="docking")) for _ in range(2)]
-    loops[1]._fast_arsmc = lambda *a: None
+    loops[1]._batched_substeps = lambda *a: (0, None)
     for loop in loops:
         loop.submit(Command.make("run"))
     for _ in range(round(t_start / 0.005) + 100):
@@ -89,3 +90,11 @@ def test_loop_with_and_without_the_fast_path_runs_the_same(t_start):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     np.testing.assert_array_equal(loops[0].arsmc.state.m_hat, loops[1].arsmc.state.m_hat)
     assert loops[0].faults == loops[1].faults == []
+    assert loops[0].phase == loops[1].phase
+    ra, rb = (loop.record for loop in loops)
+    for name in ra.__dataclass_fields__ if hasattr(ra, "__dataclass_fields__") else ra._fields:
+        va, vb = getattr(ra, name), getattr(rb, name)
+        if isinstance(va, np.ndarray):
+            np.testing.assert_array_equal(va, vb, err_msg=name)
+        else:
+            assert va == vb, name

@@ -1,0 +1,112 @@
+"""The docking loop's 1 ms substep in its common case, as one compiled call.
+
+Per substep the loop checks the measured legs and the leg reference, runs ARSMC, checks its
+forces (app/safety.py's gate), evaluates the pin/hole/face contact at the state the step
+starts from, adds the injected wrench, turns it all into the plant's generalized forces and
+advances the docking phase. :func:`substep_forces` runs the compiled functions that do each
+of these, in that order (:func:`app.gated_arsmc.gated_arsmc`,
+:func:`robot.contact_step.contact_step_forces`, :func:`robot.docking_state.next_phase_code`)
+for :meth:`robot.plant.StewartPlant.run_steps`, which then integrates the step. The loop
+uses it with ARSMC, no latched fault and no motion blend; the first substep it refuses (any
+gate check not passed, a non-finite force) is left untaken, and the loop's general path
+takes it from the untouched state and names the fault. Same arithmetic as the general path,
+so the same states to the bit (tests/app/test_substep_kernel.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from app.gated_arsmc import OK, gated_arsmc
+from robot.contact_kernel import N_FIXED_OUT
+from robot.contact_step import contact_step_forces
+from robot.docking_state import next_phase_code
+
+REFUSED_FORCES = 4  # the gate passed but the plant would refuse the forces (non-finite)
+
+
+@njit(cache=True, nogil=True)
+def substep_forces(
+    q: np.ndarray,
+    v: np.ndarray,
+    k: int,
+    legs_at: np.ndarray,
+    l0: np.ndarray,
+    bounds: np.ndarray,
+    lengths: np.ndarray,
+    rates: np.ndarray,
+    accelerations: np.ndarray,
+    u_ff: np.ndarray,
+    gains: np.ndarray,
+    injected: np.ndarray,
+    layout: np.ndarray,
+    limits: np.ndarray,
+    R0: np.ndarray,
+    p0: np.ndarray,
+    face: np.ndarray,
+    consts: np.ndarray,
+    p_fixed: np.ndarray,
+    R_fixed: np.ndarray,
+    thresholds: np.ndarray,
+    seat_tolerance: float,
+    m_hat: np.ndarray,
+    commanded: np.ndarray,
+    phase: np.ndarray,
+    out: np.ndarray,
+    engaged: np.ndarray,
+    contact: np.ndarray,
+    tau: np.ndarray,
+    legs: np.ndarray,
+    stops: np.ndarray,
+    wrench: np.ndarray,
+) -> int:
+    """The forces of substep ``k`` from the plant state (q, v); returns OK (0) to take it.
+
+    Inputs: ``legs_at`` int64 [first leg q index, first leg v index, stride] and ``l0`` (6,)
+    the leg lengths at zero stroke [m] (leg length = l0 + prismatic q); the gate's
+    ``bounds``; the substep references ``lengths``, ``rates`` (n, 6) [m, m/s] and the tick's
+    ``accelerations`` (6,) [m/s^2]; the feed-forward ``u_ff`` (6,) [N]; ARSMC ``gains`` (7,)
+    (:func:`control.arsmc.kernel_gains`); ``injected`` (n, 6) [N, N*m]; the plant's force
+    constants (layout ... face); the contact's (consts, p_fixed, R_fixed); the phase
+    ``thresholds`` (:func:`robot.docking_state.phase_thresholds`) and the seat tolerance [m].
+
+    State, advanced only when OK: ``m_hat`` (6,) ARSMC's estimate, ``phase`` int64 (1,).
+    Outputs when OK: ``commanded`` (2, 6) the leg forces [N] and ARSMC's s [m/s]; ``out``,
+    ``engaged`` (robot.contact_kernel's) and ``contact`` (4,) [status, gap, max force,
+    energy] of the contact at this state; tau, legs, stops, wrench as
+    ``robot.plant.StewartPlant.run_steps`` wants. Otherwise the first gate check not passed
+    (app.gated_arsmc's codes) or REFUSED_FORCES, and nothing but the scratch of tau ... wrench
+    written.
+    """
+    iq, iv, stride = legs_at[0], legs_at[1], legs_at[2]
+    x = l0 + q[iq : iq + 6 * stride : stride]  # as StewartPlant.leg_lengths
+    x_dot = v[iv : iv + 6 * stride : stride].copy()
+    u, s, m_new = np.empty(6), np.empty(6), np.empty(6)
+    status = gated_arsmc(
+        bounds, x, x_dot, lengths[k], rates[k], accelerations, u_ff, m_hat, np.zeros(6),
+        gains[0], gains[1], gains[2], gains[3], gains[4], gains[5], gains[6], u, s, m_new,
+    )  # fmt: skip
+    if status != OK:
+        return status
+    frames, out_k, engaged_k = np.empty((9, 3)), np.empty(out.shape[0]), np.empty_like(engaged)
+    finite, cstatus, gap, f_max, energy = contact_step_forces(
+        u, injected[k], q, v, layout, limits, R0, p0, face, consts, p_fixed, R_fixed, frames,
+        out_k, engaged_k, wrench, tau, legs, stops,
+    )  # fmt: skip
+    if not finite:
+        return REFUSED_FORCES
+    n = engaged.shape[0]
+    depth = out_k[N_FIXED_OUT : N_FIXED_OUT + n]  # force, torque, face force, depths, ...
+    seated = gap <= seat_tolerance
+    phase[0] = next_phase_code(phase[0], f_max, depth, engaged_k, seated, thresholds)
+    m_hat[:] = m_new
+    commanded[0] = u
+    commanded[1] = s
+    out[:] = out_k
+    engaged[:] = engaged_k
+    contact[0], contact[1], contact[2], contact[3] = cstatus, gap, f_max, energy
+    return OK
+
+
+__all__ = ["REFUSED_FORCES", "substep_forces"]
