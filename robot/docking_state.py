@@ -110,9 +110,8 @@ PHASE_CODE = {phase: code for code, phase in enumerate(PHASES)}
 def phase_thresholds(params: DockingParams) -> np.ndarray:
     """[force_limit, contact_force_threshold, full_depth - depth_tolerance] for
     :func:`next_phase_code`."""
-    return np.array(
-        [params.force_limit, params.contact_force_threshold, params.full_depth - params.depth_tolerance]
-    )
+    full = params.full_depth - params.depth_tolerance
+    return np.array([params.force_limit, params.contact_force_threshold, full])
 
 
 @njit(cache=True, nogil=True)

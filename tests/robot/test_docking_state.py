@@ -115,3 +115,30 @@ def test_bad_phase_or_nan_force_raises_and_leaves_monitor_unchanged():
     assert (monitor.phase, monitor.peak_force) == before
     with pytest.raises(RobotError):
         next_phase("approach", contact(), PARAMS)
+
+
+def test_compiled_phase_law_equals_next_phase():
+    """next_phase_code (the batched substep's) against next_phase on seeded diagnostics near
+    every threshold, from every phase."""
+    from robot.docking_state import PHASE_CODE, PHASES, next_phase_code, phase_thresholds
+
+    params = DockingParams(force_limit=150.0)
+    thresholds = phase_thresholds(params)
+    rng = np.random.default_rng(4)
+    seen = set()
+    for _ in range(4000):
+        n = int(rng.integers(1, 7))
+        full = params.full_depth - params.depth_tolerance
+        depth = full + rng.choice([-1e-3, -1e-9, 0.0, 1e-9, 2e-3], size=n)
+        engaged = rng.random(n) < rng.choice([0.0, 0.5, 0.9, 1.0])
+        force = float(rng.choice([0.0, 0.05, 0.1, 0.1000001, 40.0, 150.0, 150.0001, 300.0]))
+        seated = bool(rng.random() < 0.5)
+        phase = PHASES[int(rng.integers(5))]
+        diag = SimpleNamespace(
+            max_contact_force=force, insertion_depth=depth, engaged=engaged, faces_seated=seated
+        )
+        want = next_phase(phase, diag, params)
+        got = next_phase_code(PHASE_CODE[phase], force, depth, engaged, seated, thresholds)
+        assert PHASES[got] is want, (phase, diag)
+        seen.add(want)
+    assert seen == set(PHASES)
