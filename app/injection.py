@@ -127,3 +127,16 @@ class WrenchInjector:
     def wrench(self, t: float) -> np.ndarray:
         """Total injected wrench at sim time ``t`` [N, N*m] (6,)."""
         return self.test_wrench(t) + self._drag.value(t)
+
+    def wrenches(self, times: list[float]) -> np.ndarray:
+        """:meth:`wrench` at each of the increasing ``times`` [s], rows (n, 6); when nothing
+        ramps or ends among them (the common case) one row repeated, the same numbers."""
+        first, last = times[0], times[-1]
+        test, drag, pulse_end = self._test, self._drag, self._pulse_end
+        if (
+            (test.duration <= 0.0 or first >= test.t0 + test.duration)
+            and (drag.duration <= 0.0 or first >= drag.t0 + drag.duration)
+            and (pulse_end is None or last < pulse_end or first >= pulse_end)
+        ):
+            return np.tile(self.wrench(first), (len(times), 1))
+        return np.array([self.wrench(t) for t in times])

@@ -624,8 +624,7 @@ class DockingLoop:
         if params is not ctl.params:  # retuned: the gains of the new parameters
             gains = np.array(kernel_gains(ctl.params, h))
             self._arsmc_gains = (ctl.params, gains)
-        wrench = self.injector.wrench
-        injected = np.array([wrench(t0 + k * h) for k in range(n)])
+        injected = self.injector.wrenches([t0 + k * h for k in range(n)])
         m_hat = ctl.state.m_hat.copy()
         commanded, phase = np.empty((2, 6)), np.array([PHASE_CODE[self.phase]])
         out, engaged, scalars = np.empty(fc.out_size), np.empty(fc.n_pins, np.bool_), np.empty(4)

@@ -52,7 +52,13 @@ from robot.errors import PlantDivergedError, RobotError
 from robot.geometry import StewartGeometry
 from robot.kinematics import jacobian
 from robot.pin_model import N_LEGS, ChainModel
-from robot.plant_kernel import all_finite, generalized_forces, load_wrench, state_frames
+from robot.plant_kernel import (
+    advance_velocity,
+    all_finite,
+    generalized_forces,
+    load_wrench,
+    state_frames,
+)
 from robot.plant_params import PayloadSpec, SimulationParams, TruePlantParams
 from robot.reachability import require_reachable
 
@@ -268,6 +274,10 @@ class StewartPlant:
         self._state_frames()
         self._chain.close_loops(st.q)  # read-only, as in the check
         self.load_wrench_in_sensor()
+        advance_velocity(st.v, st.ddq, self._dt, np.empty(self._nv), np.empty(self._nv))
+        advance_velocity(
+            st.v.copy(), st.ddq.copy(), self._dt, np.empty(self._nv), np.empty(self._nv)
+        )
 
     def warm_contact_step(self, contact, p_fixed, R_fixed) -> None:
         """Compile (or load) :meth:`step_in_contact`'s kernel for ``contact`` now, with the
@@ -400,19 +410,28 @@ class StewartPlant:
         st = self._state
         q, v, count = st.q, st.v, st.step_count
         last = None  # (prev_q, prev_v, ddq, legs, stops, wrench) of the last step taken
+        # the buffers a state keeps (legs, stops, wrench): two sets in turn, so that an attempt
+        # the caller refuses never writes into those of the last step taken
+        spare = np.empty((3, 6)), np.zeros(6, dtype=bool), np.empty(6)
         try:
             for k in range(n):
-                tau, legs, stops = np.zeros(nv), np.empty((3, 6)), np.zeros(6, dtype=bool)
-                wrench = np.empty(6)
+                tau = np.zeros(nv)
+                legs, stops, wrench = spare
+                stops[:] = False
                 if not forces(q, v, k, tau, legs, stops, wrench):
                     break
                 ddq = pin.constraintDynamics(model, data, q, v, tau, cms, cds, prox)
-                v_new = v + ddq * dt
-                q_new = pin.integrate(model, q, v_new * dt)
-                if not all_finite(q_new, v_new):
+                v_new, dq = np.empty(nv), np.empty(nv)
+                finite = advance_velocity(v, ddq, dt, v_new, dq)
+                q_new = pin.integrate(model, q, dq)
+                if not (finite and all_finite(q_new, q_new)):
                     raise PlantDivergedError(
                         f"plant state went non-finite at t = {(count + 1) * dt:.4f} s"
                     )
+                if last is None:  # the previous step's buffers are held by a state
+                    spare = np.empty((3, 6)), np.zeros(6, dtype=bool), np.empty(6)
+                else:
+                    spare = last[3:]
                 last = (q, v, ddq, legs, stops, wrench)
                 q, v, count = q_new, v_new, count + 1
                 if count % every == 0:  # checked (and maybe projected) like step() does

@@ -302,7 +302,24 @@ def load_wrench(
     out[5] = (cx * gy - cy * gx) + Tz + (fx * Fy - fy * Fx) - (iz * dz + (wx * hy - wy * hx))
 
 
+@njit(cache=True, nogil=True)
+def advance_velocity(v: np.ndarray, ddq: np.ndarray, dt: float, v_new: np.ndarray,
+                     dq: np.ndarray) -> bool:  # fmt: skip
+    """Explicit (semi-implicit Euler) velocity update of a step: ``v_new = v + ddq dt`` and the
+    configuration increment ``dq = v_new dt`` (the same operations as the NumPy expressions);
+    False if v_new is not finite."""
+    finite = True
+    for i in range(v.shape[0]):
+        vi = v[i] + ddq[i] * dt
+        v_new[i] = vi
+        dq[i] = vi * dt
+        if not math.isfinite(vi):
+            finite = False
+    return finite
+
+
 __all__ = [
+    "advance_velocity",
     "all_finite",
     "close_loops",
     "generalized_forces",

@@ -60,3 +60,27 @@ def test_bad_requests_are_refused_and_change_nothing(profile, wrench, duration):
     with pytest.raises(InjectionError):
         inj.apply(profile, wrench, t=1.0, duration=duration)
     assert np.allclose(inj.wrench(5.0), W)
+
+
+def test_wrenches_over_a_tick_equal_wrench_at_each_time():
+    """The batched substeps' rows against wrench(t) per substep time, through steps, pulses
+    ending inside a tick, ramps, releases and drags."""
+    inj = WrenchInjector()
+    rng = np.random.default_rng(9)
+    h = 0.001
+    for tick in range(3000):
+        t0 = tick * 0.005
+        if tick % 97 == 0:
+            profile = ["step", "pulse", "ramp", "hold"][int(rng.integers(4))]
+            duration = float(rng.choice([0.0023, 0.05, 0.3]))
+            inj.apply(profile, rng.normal(scale=10.0, size=6), t0 + 0.0017, duration=duration)
+        if tick % 131 == 0:
+            inj.release(t0 + 0.0031)
+        if tick % 173 == 0:
+            inj.drag(rng.normal(scale=5.0, size=6), t0)
+        if tick % 173 == 60:
+            inj.end_drag(t0 + 0.002)
+        times = [t0 + k * h for k in range(5)]
+        rows = inj.wrenches(times)
+        for k, t in enumerate(times):
+            np.testing.assert_array_equal(rows[k], inj.wrench(t))

@@ -17,7 +17,8 @@ def _forces_of(plant, commands, wrenches, stop_at=None, raise_at=None):
     """A run_steps callback filling the plant's own force kernel with commands[k]."""
 
     def forces(q, v, k, tau, legs, stops, wrench):
-        if k == stop_at:
+        if k == stop_at:  # a refused attempt may have written its buffers: harmless
+            legs[:], stops[:], wrench[:] = np.nan, True, np.nan
             return False
         if k == raise_at:
             raise PlantDivergedError("injected")
