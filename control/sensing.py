@@ -38,6 +38,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from control import butterworth
 from control.errors import ControlError, ParameterError, SensorDataError
@@ -259,15 +260,17 @@ def sensing_step(
     if model.saturation is not None and (np.abs(x) >= model.saturation).any():
         raise _bad_sample("saturated", "sensor channel at its saturation limit")
 
-    tared = x - state.bias
-    gravity = model.gravity_map @ (model.g_world @ r)  # g_s = R^T g_world
-    comp = tared - gravity if p.gravity_compensation else tared
     ss = model.ss
-    z = ss.zi_unit * comp if state.z is None else state.z
-    y = ss.c @ z + ss.d * comp
-    z = ss.a @ z + ss.b * comp
-    q_i = ((model.face_map @ y).reshape(2, 3) @ r.T).ravel()
-    if not math.isfinite(q_i @ q_i):
+    tared, gravity, comp, y, q_i = (np.empty(6) for _ in range(5))
+    z = np.empty((ss.a.shape[0], 6))  # the filter state after this sample
+    finite = _pipeline(
+        x, state.bias, model.gravity_map, model.g_world, r, bool(p.gravity_compensation),
+        ss.zi_unit if state.z is None else state.z, state.z is None, ss.c, ss.d, ss.a,
+        ss.b, model.face_map, tared, gravity, comp, y, z, q_i,
+    )  # fmt: skip
+    if not p.gravity_compensation:
+        comp = tared
+    if not finite:
         raise _bad_sample("non_finite", "non-finite orientation")
 
     bias, y_kept, tare_left, tare_sum = state.bias, y, state.tare_left, state.tare_sum
@@ -283,6 +286,51 @@ def sensing_step(
         bias, z, y_kept, stamp, raw_bytes, repeats, tare_left, state.tare_n, tare_sum
     )
     return SensingOutput(tared, comp, y, q_i), new_state
+
+
+@njit(cache=True, nogil=True)
+def _pipeline(x, bias, gravity_map, g_world, r, compensate, z_in, start, c, d, a, b, face_map,
+              tared, gravity, comp, y, z_out, q_i):  # fmt: skip
+    """Stages 1-4 of one sample, channel by channel, into tared ... q_i (6,) and the filter
+    state z_out (2n, 6): tared = x - bias; gravity = gravity_map (R^T g_world); comp =
+    tared - gravity (if ``compensate``); the filter from z_in (or, when ``start``, from the
+    steady state of comp: z_in is then zi_unit (2n, 1)): y = c z + d comp, z' = a z + b comp;
+    q_i = [R (face_map y)[:3], R (face_map y)[3:]]. Returns False if q_i is not finite."""
+    dim = a.shape[0]
+    g0 = g_world[0] * r[0, 0] + g_world[1] * r[1, 0] + g_world[2] * r[2, 0]  # g_s = R^T g
+    g1 = g_world[0] * r[0, 1] + g_world[1] * r[1, 1] + g_world[2] * r[2, 1]
+    g2 = g_world[0] * r[0, 2] + g_world[1] * r[1, 2] + g_world[2] * r[2, 2]
+    z = np.empty((dim, 6))
+    for j in range(6):
+        tared[j] = x[j] - bias[j]
+        gravity[j] = gravity_map[j, 0] * g0 + gravity_map[j, 1] * g1 + gravity_map[j, 2] * g2
+        comp[j] = tared[j] - gravity[j] if compensate else tared[j]
+        for i in range(dim):
+            z[i, j] = z_in[i, 0] * comp[j] if start else z_in[i, j]
+    for j in range(6):
+        acc = 0.0
+        for i in range(dim):
+            acc += c[i] * z[i, j]
+        y[j] = acc + d * comp[j]
+        for i in range(dim):
+            acc = 0.0
+            for m in range(dim):
+                acc += a[i, m] * z[m, j]
+            z_out[i, j] = acc + b[i, 0] * comp[j]
+    face = np.empty(6)
+    for j in range(6):
+        acc = 0.0
+        for m in range(6):
+            acc += face_map[j, m] * y[m]
+        face[j] = acc
+    total = 0.0
+    for half in range(2):
+        o = 3 * half
+        for i in range(3):
+            value = r[i, 0] * face[o] + r[i, 1] * face[o + 1] + r[i, 2] * face[o + 2]
+            q_i[o + i] = value
+            total += value * value
+    return math.isfinite(total)
 
 
 class SensingPipeline:
