@@ -24,6 +24,7 @@ from robot.errors import RobotError
 from robot.geometry import StewartGeometry
 from robot.kinematics import jacobian
 from robot.plant_kernel import close_loops as _close_loops_kernel
+from robot.plant_kernel import configuration as _configuration_kernel
 from robot.plant_params import PayloadSpec
 from robot.urdf import build_urdf, urdf_path
 
@@ -134,6 +135,19 @@ class ChainModel:
         self._u1_q, self._u2_q = _index(self.idx.u1_v), _index(self.idx.u2_v)
         self._prismatic_q = _index(self.idx.prismatic_q)
         placement = self._platform_placement
+        inverse = self._platform_placement_inv
+        self._configuration_args = (
+            np.ascontiguousarray(self.platform_points, dtype=float),
+            np.ascontiguousarray(self.base_points),
+            np.ascontiguousarray(self.leg_rotations),
+            np.ascontiguousarray(self.l0),
+            np.ascontiguousarray(self.idx.u1_v, dtype=np.int64),  # revolute: q index == v index
+            np.ascontiguousarray(self.idx.u2_v, dtype=np.int64),
+            np.ascontiguousarray(self.idx.prismatic_q, dtype=np.int64),
+            self.idx.ff_q,
+            np.array(inverse.rotation),
+            np.array(inverse.translation),
+        )
         self._closure_args = (
             self.idx.ff_q,
             np.array(placement.rotation),
@@ -182,6 +196,18 @@ class ChainModel:
         return np.array(oMp.translation), np.array(oMp.rotation)
 
     def configuration(self, p, R) -> np.ndarray:
+        """The tree configuration q (nq,) that closes every loop at the platform pose (p, R),
+        compiled (:func:`robot.plant_kernel.configuration`, ~1 us against ~10 us for
+        :meth:`configuration_numpy`, which it equals to round-off). ``R`` must be a rotation
+        matrix (not checked here)."""
+        q = np.empty(self.model.nq)
+        _configuration_kernel(
+            np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(R, dtype=float),
+            *self._configuration_args, q,
+        )  # fmt: skip
+        return q
+
+    def configuration_numpy(self, p, R) -> np.ndarray:
         """The tree configuration q (25,) that closes every loop at the platform pose (p, R).
 
         ``R`` must be a rotation matrix (not checked here). Universal angles from the leg

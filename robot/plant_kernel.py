@@ -318,13 +318,122 @@ def advance_velocity(v: np.ndarray, ddq: np.ndarray, dt: float, v_new: np.ndarra
     return finite
 
 
+@njit(cache=True, nogil=True)
+def rotation_quaternion(R: np.ndarray, out: np.ndarray, o: int) -> None:
+    """out[o:o+4] = (x, y, z, w) of the rotation matrix R, Eigen's algorithm (what
+    ``pin.SE3ToXYZQUAT`` evaluates)."""
+    t = R[0, 0] + R[1, 1] + R[2, 2]
+    if t > 0.0:
+        t = math.sqrt(t + 1.0)
+        out[o + 3] = 0.5 * t
+        t = 0.5 / t
+        out[o] = (R[2, 1] - R[1, 2]) * t
+        out[o + 1] = (R[0, 2] - R[2, 0]) * t
+        out[o + 2] = (R[1, 0] - R[0, 1]) * t
+    else:
+        i = 0
+        if R[1, 1] > R[0, 0]:
+            i = 1
+        if R[2, 2] > R[i, i]:
+            i = 2
+        j = (i + 1) % 3
+        k = (j + 1) % 3
+        t = math.sqrt(R[i, i] - R[j, j] - R[k, k] + 1.0)
+        out[o + i] = 0.5 * t
+        t = 0.5 / t
+        out[o + 3] = (R[k, j] - R[j, k]) * t
+        out[o + j] = (R[j, i] + R[i, j]) * t
+        out[o + k] = (R[k, i] + R[i, k]) * t
+
+
+@njit(cache=True, nogil=True)
+def configuration(
+    p: np.ndarray,
+    R: np.ndarray,
+    platform_points: np.ndarray,
+    base_points: np.ndarray,
+    leg_rotations: np.ndarray,
+    l0: np.ndarray,
+    u1_q: np.ndarray,
+    u2_q: np.ndarray,
+    prismatic_q: np.ndarray,
+    ff_q: int,
+    R0_inv: np.ndarray,
+    p0_inv: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Fill ``out`` (nq,) with the tree configuration that closes every loop at the platform
+    pose (p [m], R): :meth:`robot.pin_model.ChainModel.configuration_numpy` (its formulas,
+    as in :func:`close_loops`), the free-flyer ``[R0_inv p + p0_inv, quaternion(R0_inv R)]``
+    relative to the platform joint placement whose inverse is (R0_inv, p0_inv)."""
+    for i in range(6):
+        r = platform_points[i]
+        L = leg_rotations[i]
+        b = base_points[i]
+        d0 = (R[0, 0] * r[0] + R[0, 1] * r[1] + R[0, 2] * r[2]) + (p[0] - b[0])
+        d1 = (R[1, 0] * r[0] + R[1, 1] * r[1] + R[1, 2] * r[2]) + (p[1] - b[1])
+        d2 = (R[2, 0] * r[0] + R[2, 1] * r[1] + R[2, 2] * r[2]) + (p[2] - b[2])
+        x = L[0, 0] * d0 + L[1, 0] * d1 + L[2, 0] * d2  # R_leg^T d
+        y = L[0, 1] * d0 + L[1, 1] * d1 + L[2, 1] * d2
+        z = L[0, 2] * d0 + L[1, 2] * d1 + L[2, 2] * d2
+        h = math.hypot(y, z)
+        out[u1_q[i]] = math.atan2(-y, z)
+        out[u2_q[i]] = math.atan2(x, h)
+        out[prismatic_q[i]] = math.hypot(x, h) - l0[i]
+    Rf = np.empty((3, 3))
+    for a in range(3):
+        out[ff_q + a] = p0_inv[a] + (
+            R0_inv[a, 0] * p[0] + R0_inv[a, 1] * p[1] + R0_inv[a, 2] * p[2]
+        )
+        for c in range(3):
+            Rf[a, c] = R0_inv[a, 0] * R[0, c] + R0_inv[a, 1] * R[1, c] + R0_inv[a, 2] * R[2, c]
+    rotation_quaternion(Rf, out, ff_q + 3)
+
+
+@njit(cache=True, nogil=True)
+def leg_space_terms(
+    jc: np.ndarray,
+    M: np.ndarray,
+    nle: np.ndarray,
+    passive_v: np.ndarray,
+    prismatic_v: np.ndarray,
+    S: np.ndarray,
+    inertia: np.ndarray,
+    gravity: np.ndarray,
+) -> None:
+    """The leg-space basis S (nv, 6) of the loops' Jacobian ``jc`` (rows: loop constraints;
+    the prismatic rows of S the identity, the passive ones solving Jc S = 0), then
+    ``inertia`` = S^T M S (6, 6) and ``gravity`` = S^T nle (6,). numpy's LinAlgError if the
+    passive joints are undetermined (singular configuration)."""
+    n_p, n_l = passive_v.shape[0], prismatic_v.shape[0]
+    A = np.empty((jc.shape[0], n_p))
+    B = np.empty((jc.shape[0], n_l))
+    for r in range(jc.shape[0]):
+        for c in range(n_p):
+            A[r, c] = jc[r, passive_v[c]]
+        for c in range(n_l):
+            B[r, c] = -jc[r, prismatic_v[c]]
+    X = np.linalg.solve(A, B)  # raises numpy's LinAlgError when A is singular
+    S[:] = 0.0
+    for c in range(n_l):
+        S[prismatic_v[c], c] = 1.0
+        for r in range(n_p):
+            S[passive_v[r], c] = X[r, c]
+    MS = M @ S
+    inertia[:] = S.T @ MS
+    gravity[:] = S.T @ nle
+
+
 __all__ = [
     "advance_velocity",
     "all_finite",
     "close_loops",
+    "configuration",
     "generalized_forces",
+    "leg_space_terms",
     "load_wrench",
     "platform_rotation",
     "quaternion_matrix",
+    "rotation_quaternion",
     "state_frames",
 ]

@@ -178,3 +178,48 @@ def test_non_finite_command_is_refused_and_changes_nothing():
         with pytest.raises(RobotError, match="finite"):
             plant.step(f, w)
         assert plant.snapshot() is before
+
+
+def _random_poses(plant, n, seed):
+    from robot.kinematics import pose_to_matrix
+
+    rng = np.random.default_rng(seed)
+    home = plant.geometry.home_position
+    for i in range(n):
+        # small tilts, and whole turns (Eigen's quaternion branches other than trace > 0)
+        angles = rng.normal(scale=0.1 if i % 2 else 2.0, size=3)
+        yield pose_to_matrix(np.concatenate([home + rng.normal(scale=0.02, size=3), angles]))
+
+
+def test_configuration_kernel_equals_the_numpy_and_pinocchio_formulation():
+    plant = StewartPlant()
+    chain = plant.chain
+    for p, R in _random_poses(plant, 1000, 12):
+        q, ref = chain.configuration(p, R), chain.configuration_numpy(p, R)
+        np.testing.assert_allclose(q, ref, rtol=0.0, atol=1e-15)
+        assert chain.constraint_residual(q) < 1e-14
+
+
+def test_leg_space_terms_equal_the_basis_and_its_products():
+    """The nominal model's compiled S, S^T M S and S^T g against ChainModel.leg_space_basis
+    and numpy products, at poses through the workspace."""
+    from robot.nominal import NominalModel
+
+    plant = StewartPlant()
+    nominal = NominalModel(plant.geometry)
+    chain = nominal.chain
+    zero = np.zeros(chain.model.nv)
+    prox = pin.ProximalSettings(1e-12, 0.0, 1)
+    compared = 0
+    for p, R in _random_poses(plant, 60, 13):
+        try:
+            dyn = nominal.leg_dynamics(p, R)
+        except RobotError:  # outside the workspace: the reference refuses it too
+            continue
+        q = chain.configuration(p, R)
+        pin.constraintDynamics(chain.model, chain.data, q, zero, zero, chain.cms, chain.cds, prox)
+        S = chain.leg_space_basis(q)
+        np.testing.assert_allclose(dyn.inertia, S.T @ chain.data.M @ S, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(dyn.gravity_forces, S.T @ chain.data.nle, rtol=1e-12, atol=1e-9)
+        compared += 1
+    assert compared >= 30
