@@ -138,5 +138,7 @@ class WrenchInjector:
             and (drag.duration <= 0.0 or first >= drag.t0 + drag.duration)
             and (pulse_end is None or last < pulse_end or first >= pulse_end)
         ):
-            return np.tile(self.wrench(first), (len(times), 1))
+            rows = np.empty((len(times), 6))
+            rows[:] = self.wrench(first)
+            return rows
         return np.array([self.wrench(t) for t in times])

@@ -135,6 +135,7 @@ class DockingLoop:
         self.config = config or LoopConfig()
         cfg = self.config
         self._substep_times = (np.arange(cfg.n_sub) * cfg.plant_dt)[:, None]  # (n_sub, 1) [s]
+        self._substep_half_squares = 0.5 * self._substep_times * self._substep_times  # [s^2]
         self.geometry = geometry or StewartGeometry()
         self.cell = DockingCell(geometry=self.geometry, misalignment=self.config.misalignment)
         self.plant = StewartPlant(self.geometry, plant_params)
@@ -584,7 +585,7 @@ class DockingLoop:
         p_fix, R_fix = self.fixed_face
         # the leg reference at each substep: l + l' tau + l'' tau^2 / 2, l' + l'' tau (rows)
         taus = self._substep_times
-        lengths = ref.lengths + taus * ref.rates + (0.5 * taus * taus) * ref.accelerations
+        lengths = ref.lengths + taus * ref.rates + self._substep_half_squares * ref.accelerations
         rates = ref.rates + taus * ref.accelerations
         start, contact = 0, None
         if self._safe_hold is None and self._blend is None and self.motion == "arsmc":
