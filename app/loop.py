@@ -62,7 +62,8 @@ from control.admittance import AdmittanceController, AdmittanceParams
 from control.arsmc import ArsmcController, ArsmcParams, kernel_gains
 from control.errors import ControlError, SensorDataError
 from control.inverse_dynamics import InverseDynamicsParams, inverse_dynamics_step
-from control.sensing import SensingParams, SensingPipeline
+from control.sensing import SensingParams, SensingPipeline, sensing_model, sensing_step
+from control.sensing import initial_state as sensing_initial_state
 from robot.contact import ContactModel
 from robot.docking_state import (
     PHASE_CODE,
@@ -165,6 +166,7 @@ class DockingLoop:
         self._batch_constants = _BatchConstants.of(self)
         if self._batch_constants is not None:
             self._warm_batched(warm)
+        self._warm_control(warm)
         self._home_lengths = self.geometry.home_leg_lengths
         self._half_stroke = 0.5 * self.geometry.stroke
         self.overrun_watchdog = OverrunWatchdog(self.config.safety.overrun_limit)
@@ -560,6 +562,24 @@ class DockingLoop:
             self._fault("unreachable_reference")
             return self._hold_reference(self.hold_pose)
         return ref
+
+    def _warm_control(self, warm: LegReference) -> None:
+        """Compile (or load) control/'s kernels (sensing, fractional admittance, ARSMC) on
+        throw-away states, so that the first tick does not pay for it."""
+        model = sensing_model(self._sensing_params())
+        R_ws = self.plant.sensor_pose()[1]  # read-only, like the sensor's samples
+        state = sensing_initial_state()
+        for stamp in (0.0, 1.0):  # the first sample starts the filter, the next goes on
+            sample = np.array([1.0, 2.0, 3.0, 0.1, 0.2, 0.3]) + stamp
+            sample.setflags(write=False)
+            _, state = sensing_step(model, state, sample, stamp, R_ws)
+        adm = AdmittanceController(self.admittance_params, h=self.config.control_dt)
+        adm.step(np.zeros(6))
+        dyn = self.nominal.leg_dynamics(warm.p, warm.R)
+        ArsmcController(self.arsmc.params).step(
+            warm.lengths, warm.rates, warm.lengths, warm.rates, warm.accelerations,
+            dyn.gravity_forces, self.config.plant_dt,
+        )  # fmt: skip
 
     def _warm_batched(self, warm: LegReference) -> None:
         """Compile (or load) the batched substep's kernel now, for both kinds of plant state

@@ -274,10 +274,13 @@ class StewartPlant:
         self._state_frames()
         self._chain.close_loops(st.q)  # read-only, as in the check
         self.load_wrench_in_sensor()
-        advance_velocity(st.v, st.ddq, self._dt, np.empty(self._nv), np.empty(self._nv))
-        advance_velocity(
-            st.v.copy(), st.ddq.copy(), self._dt, np.empty(self._nv), np.empty(self._nv)
-        )
+        # run_steps: v read-only (a state's) or not (its own), ddq always fresh from Pinocchio
+        for v in (st.v, st.v.copy()):
+            advance_velocity(
+                v, np.zeros(self._nv), self._dt, np.empty(self._nv), np.empty(self._nv)
+            )
+        all_finite(st.q.copy(), st.q.copy())  # q_new, as the steps check it
+        all_finite(st.q.copy(), st.v.copy())
 
     def warm_contact_step(self, contact, p_fixed, R_fixed) -> None:
         """Compile (or load) :meth:`step_in_contact`'s kernel for ``contact`` now, with the
