@@ -97,7 +97,7 @@ class NominalModel:
         passive = np.setdiff1d(np.arange(nv), idx.prismatic_v)
         self._leg_columns = (passive.astype(np.int64), np.asarray(idx.prismatic_v, np.int64))
         self._prox = pin.ProximalSettings(1e-12, 0.0, 1)
-        self._key: np.ndarray | None = None
+        self._key: list[float] | None = None  # p and R of the cached pose
         self._cached: tuple[np.ndarray, np.ndarray, LegDynamics] | None = None
 
     @property
@@ -135,12 +135,11 @@ class NominalModel:
         return -dyn.inertia @ ldd0 - dyn.gravity_forces
 
     def _evaluate(self, p: np.ndarray, R: np.ndarray):
-        key = np.concatenate((p, R.reshape(-1)))
-        if self._key is not None:
-            if self.cache_tolerance > 0.0:  # an exact match is within the tolerance too
-                if np.abs(key - self._key).max() <= self.cache_tolerance:
-                    return self._cached
-            elif np.array_equal(key, self._key):
+        values = p.tolist() + R.ravel().tolist()  # 12 floats: Python beats numpy here
+        key = self._key
+        if key is not None:
+            tol = self.cache_tolerance  # an exact match is within any tolerance (NaN is not)
+            if all(abs(a - b) <= tol for a, b in zip(values, key, strict=True)):
                 return self._cached
         _check_pose(p, R)
         c = self._chain
@@ -161,5 +160,5 @@ class NominalModel:
         dyn = LegDynamics(inertia=inertia, gravity_forces=gravity)
         dyn.inertia.flags.writeable = False
         dyn.gravity_forces.flags.writeable = False
-        self._key, self._cached = key, (q, S, dyn)
+        self._key, self._cached = values, (q, S, dyn)
         return self._cached
