@@ -103,7 +103,7 @@ class _BatchConstants(NamedTuple):
     @classmethod
     def of(cls, loop: DockingLoop) -> _BatchConstants | None:
         """None when the gate's limits have no fast bounds (then every substep is general)."""
-        bounds = loop.gate_limits._bounds
+        bounds = loop.gate_limits.kernel_bounds
         if bounds is None:
             return None
         layout = loop.plant.force_constants[0]  # [first q, first v, stride, ff_q, ff_v]
@@ -440,11 +440,15 @@ class DockingLoop:
             u = hold_forces(lim, self.config.safety, x, x_dot, self._safe_hold, inertia, gravity)
             self.last_command = (u, self._safe_hold, _ZERO6)
             self._u = u
-            try:
-                plant.step(u, self.injector.wrench(t0 + k * self.config.plant_dt))
+            try:  # the held segment still meets the fixed one
+                contact = plant.step_in_contact(
+                    u, self.injector.wrench(t0 + k * self.config.plant_dt), self.contact,
+                    *self.fixed_face,
+                )  # fmt: skip
             except RobotError:
                 self._add_fault("plant_diverged")
                 break
+            self.phase = next_phase(self.phase, contact, self.docking_params)
         self.tick_count += 1
 
     def _scheduled(self, t: float) -> None:
@@ -573,8 +577,9 @@ class DockingLoop:
             sample = np.array([1.0, 2.0, 3.0, 0.1, 0.2, 0.3]) + stamp
             sample.setflags(write=False)
             _, state = sensing_step(model, state, sample, stamp, R_ws)
-        adm = AdmittanceController(self.admittance_params, h=self.config.control_dt)
-        adm.step(np.zeros(6))
+        for damping in ("variable", "fixed"):  # K_D a fresh array, or the read-only K_Dc
+            params = replace(self.admittance_params, damping=damping)
+            AdmittanceController(params, h=self.config.control_dt).step(np.zeros(6))
         dyn = self.nominal.leg_dynamics(warm.p, warm.R)
         ArsmcController(self.arsmc.params).step(
             warm.lengths, warm.rates, warm.lengths, warm.rates, warm.accelerations,
@@ -654,25 +659,35 @@ class DockingLoop:
                 engaged, scalars)  # fmt: skip
         plant_constants = self.plant.force_constants
 
+        passed = [0, phase[0]]  # substeps the kernel passed; the phase before the last one
+
         def forces(q, v, k, tau, legs, stops, step_wrench):
+            before = phase[0]
             ok = substep_forces(
                 q, v, k, *head, gains, injected, *plant_constants, *tail, tau, legs, stops,
                 step_wrench,
             ) == GATE_OK  # fmt: skip
             if ok:
+                passed[0], passed[1] = k + 1, before
                 self.last_command = (commanded[0], lengths[k], rates[k])
             return ok
 
         try:
             taken = self.plant.run_steps(n, forces)
+        except PlantDivergedError:
+            # as the general path: the controller has run for the step that diverged, the
+            # phase has not (it advances after a step), the tick's contact is not reported
+            phase[0] = passed[1]
+            raise
         finally:
             self.phase = PHASES[int(phase[0])]
+            if passed[0]:
+                u, s = commanded[0].copy(), commanded[1].copy()
+                ctl.commit(m_hat, s)
+                self._u, self._sliding = u, s
+                self.last_command = (u, lengths[passed[0] - 1], rates[passed[0] - 1])
         if not taken:
             return 0, None
-        u, s = commanded[0].copy(), commanded[1].copy()
-        ctl.commit(m_hat, s)
-        self._u, self._sliding = u, s
-        self.last_command = (u, lengths[taken - 1], rates[taken - 1])
         status, gap, f_max, energy = scalars.tolist()
         return taken, self.contact.result_of(out, engaged, int(status), gap, f_max, energy)
 

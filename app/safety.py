@@ -101,6 +101,12 @@ class GateLimits:
             bounds = _fast_bounds(lo, hi, self.max_speed, self.max_force)
         object.__setattr__(self, "_bounds", bounds)
 
+    @property
+    def kernel_bounds(self) -> np.ndarray | None:
+        """The limits packed for :func:`all_inside_kernel` ([lo (6), hi (6), v, f],
+        read-only), or None when they are not plain numbers (the general checks decide)."""
+        return self._bounds
+
     @classmethod
     def for_geometry(cls, geometry: StewartGeometry, params: SafetyParams) -> GateLimits:
         slack = params.stroke_margin * 0.5 * geometry.stroke

@@ -10,7 +10,7 @@ for :meth:`robot.plant.StewartPlant.run_steps`, which then integrates the step. 
 uses it with ARSMC, no latched fault and no motion blend; the first substep it refuses (any
 gate check not passed, a non-finite force) is left untaken, and the loop's general path
 takes it from the untouched state and names the fault. Same arithmetic as the general path,
-so the same states to the bit (tests/app/test_substep_kernel.py).
+so the same states to the bit (tests/app/test_gated_arsmc.py).
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ def substep_forces(
     phase: np.ndarray,
     out: np.ndarray,
     engaged: np.ndarray,
-    contact: np.ndarray,
+    scalars: np.ndarray,
     tau: np.ndarray,
     legs: np.ndarray,
     stops: np.ndarray,
@@ -73,7 +73,7 @@ def substep_forces(
 
     State, advanced only when OK: ``m_hat`` (6,) ARSMC's estimate, ``phase`` int64 (1,).
     Outputs when OK: ``commanded`` (2, 6) the leg forces [N] and ARSMC's s [m/s]; ``out``,
-    ``engaged`` (robot.contact_kernel's) and ``contact`` (4,) [status, gap, max force,
+    ``engaged`` (robot.contact_kernel's) and ``scalars`` (4,) [status, gap, max force,
     energy] of the contact at this state; tau, legs, stops, wrench as
     ``robot.plant.StewartPlant.run_steps`` wants. Otherwise the first gate check not passed
     (app.gated_arsmc's codes) or REFUSED_FORCES, and nothing but the scratch of tau ... wrench
@@ -105,7 +105,7 @@ def substep_forces(
     commanded[1] = s
     out[:] = out_k
     engaged[:] = engaged_k
-    contact[0], contact[1], contact[2], contact[3] = cstatus, gap, f_max, energy
+    scalars[0], scalars[1], scalars[2], scalars[3] = cstatus, gap, f_max, energy
     return OK
 
 

@@ -78,11 +78,11 @@ class OutputMonitor:
             self._check(leg_forces)
             return inner_contact(leg_forces, *args)
 
-        def run_steps(n, forces):  # the batched substeps: check each step's command
-            def checked(*args):
-                take = forces(*args)
+        def run_steps(n, forces):  # the batched substeps: check each step's actuator forces
+            def checked(q, v, k, tau, legs, stops, wrench):
+                take = forces(q, v, k, tau, legs, stops, wrench)
                 if take:
-                    self._check(loop.last_command[0])
+                    self._check(legs[0].copy())  # what reaches tau, against the gated command
                 return take
 
             return inner_run(n, checked)

@@ -36,7 +36,7 @@ With the sigmoid of Eq. 36, G(s) = (1 - e^{-a s})/(1 + e^{-a s}) = tanh(a s / 2)
 as tanh: no overflow), ``s G(s) = |s| tanh(a|s|/2)`` and V' <= 0 only outside the boundary
 layer where ``k |s| + eta tanh(a |s| / 2) >= D``; s is ultimately bounded by that width.
 
-Discretisation (one call per control tick dt): u uses the current Mhat; then
+Discretisation (one call per step dt, the loop's 1 ms substep): u uses the current Mhat; then
 ``Mhat <- clip(Mhat + dt * upsilon s w, M_min, M_max)``. For an explicit Euler step this clip
 is exactly Eq. 35's projection followed by the clip (a rate pushing outward at a bound gives
 an increment that the clip removes), so it is implemented as the clip alone.
@@ -204,7 +204,8 @@ def arsmc_legs_py(x, x_dot, x_d, x_d_dot, x_d_ddot, u_ff, m_hat, c, k, eta, half
     """The law, leg by leg, into ``u``, ``s`` and ``m_new``; False if ``u`` is not finite.
 
     Plain Python on 1-D arrays; :data:`arsmc_legs` is this same function compiled by numba (the
-    loop calls it once per 1 ms substep, where interpreting it costs ~6 us against ~1 us).
+    loop calls it once per 1 ms substep, where interpreting it costs ~6 us against ~1 us for
+    the compiled law alone).
     """
     u_squared = 0.0
     for i in range(m_hat.shape[0]):
@@ -248,7 +249,8 @@ def arsmc_step(
     Per leg: e' = x_d' - x', s = e' + c (x_d - x), w = x_d'' + c e',
     u = Mhat w + k s + eta G(s) + u_ff, Mhat <- clip(Mhat + upsilon dt s w, M_min, M_max).
     The legs are a handful: the arithmetic is :func:`arsmc_legs_py` compiled by numba (numpy's
-    per-call overhead would dominate, ~10 us against ~2 us per step).
+    per-call overhead would dominate: ~7 us interpreted against ~1.5 us per step, conversions
+    included).
 
     Args:
         params: Gains.
@@ -305,6 +307,10 @@ class ArsmcController:
         """Adopt a step computed elsewhere by :func:`arsmc_legs` with this controller's
         state and :func:`kernel_gains` (e.g. inside a caller's compiled substep): the new Mhat
         and s, float arrays of Mhat's shape."""
+        shape = self.state.m_hat.shape
+        m_hat, s = np.array(m_hat, dtype=float), np.array(s, dtype=float)
+        if m_hat.shape != shape or s.shape != shape:
+            raise ControlError(f"commit needs Mhat and s of shape {shape}")
         self.state = ArsmcState(m_hat)
         self.s = s
 

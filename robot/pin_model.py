@@ -201,10 +201,8 @@ class ChainModel:
         :meth:`configuration_numpy`, which it equals to round-off). ``R`` must be a rotation
         matrix (not checked here)."""
         q = np.empty(self.model.nq)
-        _configuration_kernel(
-            np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(R, dtype=float),
-            *self._configuration_args, q,
-        )  # fmt: skip
+        p, R = np.array(p, dtype=float), np.array(R, dtype=float)  # one kind of argument
+        _configuration_kernel(p, R, *self._configuration_args, q)
         return q
 
     def configuration_numpy(self, p, R) -> np.ndarray:
@@ -291,7 +289,7 @@ class ChainModel:
     def close_loops_numpy(self, q: np.ndarray) -> tuple[np.ndarray, float]:
         """:meth:`close_loops` in numpy and Pinocchio (the reference)."""
         p, R = self.platform_pose(q)
-        closed = self.configuration(p, R)
+        closed = self.configuration_numpy(p, R)
         f = self.idx.ff_q
         closed[f : f + 7] = q[f : f + 7]  # keep the free-flyer bit for bit
         a1, a2 = q[self._u1_q], q[self._u2_q]

@@ -27,15 +27,17 @@ Above ``max_constraint_residual`` the plant returns to the last state that passe
 (at most ``check_every`` steps old) and raises :class:`PlantDivergedError`.
 
 Poses and twists (:meth:`StewartPlant.platform_pose`, ``face_pose``, ``face_twist``, ...) are
-computed once per state and returned as read-only arrays; the step reuses the pose for the
-external wrench and :meth:`StewartPlant.load_motion` that of the state the step started from.
+computed on first use, once per state, and returned as read-only arrays.
 
 The step's own arithmetic (saturation, friction, end-stops, the face wrench reduced to the
-platform joint; the pose and twist of each new state) runs in two compiled kernels
-(robot/plant_kernel.py) around the two Pinocchio calls.
+platform joint) is compiled (robot/plant_kernel.py) around the two Pinocchio calls
+(``constraintDynamics``, ``integrate``). Three ways in: :meth:`StewartPlant.step` (forces and
+a wrench), :meth:`StewartPlant.step_in_contact` (the fixed segment's contact added, one
+compiled call: robot/contact_step.py) and :meth:`StewartPlant.run_steps` (several steps whose
+forces a compiled caller fills, one snapshot at the end: the docking loop's substeps).
 
-Measured (benchmarks/plant.py): ~25 us per step (~11 us of it in ``constraintDynamics``);
-60 s of leg-PD motion at ~37 simulated s per wall s with a loop residual ~6e-8 m.
+Measured (benchmarks/plant.py): ~20-25 us per step (~11 us of it in ``constraintDynamics``);
+60 s of leg-PD motion with a loop residual ~6e-8 m.
 """
 
 from __future__ import annotations
@@ -93,8 +95,9 @@ class _StateFrames:
             rows = self.rows
             rows.setflags(write=False)  # the views below are read-only too
             p, R, v, w, p_face, offset, v_face = rows[0], rows[1:4], *rows[4:]
-            self.pose, self.twist, self.face, self.face_offset = (p, R), (v, w), (p_face, R), offset
+            self.twist, self.face, self.face_offset = (v, w), (p_face, R), offset
             self.face_twist = (v_face, w)
+            self.pose = (p, R)  # last: another thread seeing pose set sees the rest set
         return self
 
 
@@ -404,15 +407,16 @@ class StewartPlant:
         the step, False to stop before it. Only the state after the last step is built as a
         :class:`PlantSnapshot` (and at the loop-closure checks), which is what saves the time;
         it equals what :meth:`step` would leave. Returns the number of steps taken. An
-        exception (from ``forces``, a divergence, a failed closure check) leaves the state
-        of the last step taken, as :meth:`step` would.
+        exception from ``forces`` or a non-finite state leaves the state of the last step
+        taken; a failed loop-closure check returns to the last checked state and raises
+        PlantDivergedError, as :meth:`step` does.
         """
         c = self._chain
         model, data, cms, cds, prox = c.model, c.data, c.cms, c.cds, self._prox
         dt, nv, every = self._dt, self._nv, self._check_every
         st = self._state
         q, v, count = st.q, st.v, st.step_count
-        last = None  # (prev_q, prev_v, ddq, legs, stops, wrench) of the last step taken
+        last = None  # (prev_q, prev_v, ddq, legs, stops, wrench, lambda) of the last step
         # the buffers a state keeps (legs, stops, wrench): two sets in turn, so that an attempt
         # the caller refuses never writes into those of the last step taken
         spare = np.empty((3, 6)), np.zeros(6, dtype=bool), np.empty(6)
@@ -428,18 +432,19 @@ class StewartPlant:
                 finite = advance_velocity(v, ddq, dt, v_new, dq)
                 q_new = pin.integrate(model, q, dq)
                 if not (finite and all_finite(q_new, q_new)):
-                    raise PlantDivergedError(
-                        f"plant state went non-finite at t = {(count + 1) * dt:.4f} s"
-                    )
+                    t = count * dt  # the step's start, as step() reports it
+                    raise PlantDivergedError(f"plant state went non-finite at t = {t:.4f} s")
                 if last is None:  # the previous step's buffers are held by a state
                     spare = np.empty((3, 6)), np.zeros(6, dtype=bool), np.empty(6)
                 else:
-                    spare = last[3:]
-                last = (q, v, ddq, legs, stops, wrench)
+                    spare = last[3:6]
+                # the constraint forces now: a later (refused or diverging) step rewrites them
+                last = (q, v, ddq, legs, stops, wrench, data.lambda_c.copy())
                 q, v, count = q_new, v_new, count + 1
                 if count % every == 0:  # checked (and maybe projected) like step() does
-                    self._commit(count, q, v, *last)
-                    last, q, v = None, self._state.q, self._state.v
+                    done, last = last, None  # committed once, even if the check raises
+                    self._commit(count, q, v, *done)
+                    q, v = self._state.q, self._state.v
         finally:
             if last is not None:
                 self._commit(count, q, v, *last)
@@ -457,17 +462,16 @@ class StewartPlant:
         q_new = pin.integrate(c.model, q, v_new * dt)
         if not all_finite(q_new, v_new):
             raise PlantDivergedError(f"plant state went non-finite at t = {self.time:.4f} s")
-        self._commit(st.step_count + 1, q_new, v_new, q, v, ddq, legs, stops, wrench)
+        lam = c.data.lambda_c.copy()  # a view of Pinocchio's data: the next call rewrites it
+        self._commit(st.step_count + 1, q_new, v_new, q, v, ddq, legs, stops, wrench, lam)
 
-    def _commit(self, count, q, v, prev_q, prev_v, ddq, legs, stops, wrench) -> None:
-        """Make the state after step ``count`` (arrays made read-only; the constraint forces
-        copied from Pinocchio's data, which holds those of the last constraintDynamics call),
-        with the loop-closure check on its steps."""
-        for a in (q, v, prev_q, prev_v, ddq, legs, stops, wrench):  # batched: prev_q writable
+    def _commit(self, count, q, v, prev_q, prev_v, ddq, legs, stops, wrench, lam) -> None:
+        """Make the state after step ``count`` (arrays made read-only; ``lam`` the step's
+        constraint forces, a copy of Pinocchio's ``data.lambda_c``), with the loop-closure
+        check on its steps."""
+        for a in (q, v, prev_q, prev_v, ddq, legs, stops, wrench, lam):  # prev_q: batched
             a.setflags(write=False)
         f_act, f_fric, f_stop = legs  # rows: actuator, friction, end-stop (read-only views)
-        lam = self._chain.data.lambda_c.copy()  # a view of Pinocchio's data: copy it
-        lam.setflags(write=False)
         new = PlantSnapshot(
             count, q, v, prev_q, prev_v, ddq, f_act, f_fric, f_stop, stops, wrench, lam
         )

@@ -98,3 +98,61 @@ def test_loop_with_and_without_the_batched_path_runs_the_same(t_start):
             np.testing.assert_array_equal(va, vb, err_msg=name)
         else:
             assert va == vb, name
+
+
+@pytest.mark.parametrize("how", ["finite 1", "finite 4", "closure check"])
+def test_a_divergence_leaves_the_same_loop_on_both_paths(monkeypatch, how):
+    """The plant diverges at the same step on the batched and on the general path (its
+    finiteness check fails at the 1st or the 4th substep of a tick, or the loop-closure check
+    at the tick's last substep fails and returns to the checkpoint): the same plant state,
+    ARSMC state, commanded forces, phase and faults."""
+    from dataclasses import replace
+
+    import robot.plant as plant_module
+
+    results = []
+    for batched in (True, False):
+        loop = DockingLoop(LoopConfig(scenario="docking"))
+        if not batched:
+            loop._batched_substeps = lambda *a: (0, None)
+        loop.submit(Command.make("run"))
+        for _ in range(1801):  # 9 s, the pins in the holes; the next tick ends on a check
+            loop.tick()
+        plant = loop.plant
+        if how == "closure check":
+            sim = plant.sim
+            plant.sim = replace(sim, max_constraint_residual=1e-30)
+            loop.tick()
+            plant.sim = sim
+        else:
+            calls, good, at = {"n": 0}, plant_module.all_finite, int(how.split()[1])
+
+            def failing(a, b, good=good, calls=calls, at=at):
+                calls["n"] += 1
+                return False if calls["n"] == at else good(a, b)
+
+            monkeypatch.setattr(plant_module, "all_finite", failing)
+            loop.tick()
+            monkeypatch.setattr(plant_module, "all_finite", good)
+        results.append(
+            (
+                plant.snapshot(),
+                loop.arsmc.state.m_hat.copy(),
+                loop._u.copy(),
+                loop._sliding.copy(),
+                [np.array(c) for c in loop.last_command],
+                loop.phase,
+                list(loop.faults),
+            )
+        )
+    (a, *ra), (b, *rb) = results
+    for name in a._fields:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for x, y in zip(ra[:3], rb[:3], strict=True):
+        np.testing.assert_array_equal(x, y)
+    for x, y in zip(ra[3], rb[3], strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert ra[4:] == rb[4:]
+    assert "plant_diverged" in ra[5]
+    if how == "closure check":
+        assert a.step_count == 9000  # back at the last checked state (step 9000)

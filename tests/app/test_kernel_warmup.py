@@ -4,7 +4,8 @@ compile or cache load (50 ms - 2 s) as overruns and fault.
 
 Checked in a fresh interpreter (this test process may already hold the specializations other
 tests made): the count of compiled signatures of every numba dispatcher in robot/, control/
-and app/ must not change over a docking run, an E-stop hold and a run on the general path.
+and app/ must not change over a docking run (the damping law switched on the way), the
+last-resort hold after an internal error, an E-stop hold and a run on the general path.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = r"""
 import importlib, json, pkgutil
 from numba.core.registry import CPUDispatcher
+import numpy as np
 import app, control, robot
 from app.loop import DockingLoop, LoopConfig
 from app.messages import Command
@@ -38,9 +40,17 @@ loop = DockingLoop(LoopConfig(scenario="docking"))
 kernels = dispatchers()
 before = {name: len(d.signatures) for name, d in kernels.items()}
 loop.submit(Command.make("run"))
-for _ in range(3400):  # the whole docking, batched substeps
+for k in range(3400):  # the whole docking, batched substeps, the damping law switched twice
+    if k in (600, 900):
+        loop.submit(Command.make("controllers", damping="fixed" if k == 600 else "variable"))
     loop.tick()
+    if k == 800:
+        switched = loop.admittance_params.damping
 docked = loop.phase.value
+loop.arsmc.commit(loop.arsmc.state.m_hat * np.nan, loop.arsmc.s)  # internal_error: safe hold
+for _ in range(20):
+    loop.tick()
+held = loop.faults
 loop.submit(Command.make("estop"))
 for _ in range(100):  # held: the last-resort servo on the general path
     loop.tick()
@@ -52,7 +62,7 @@ for _ in range(1200):
 new = {n: len(d.signatures) - before[n] for n, d in kernels.items()}
 new = {n: k for n, k in new.items() if k}
 print(json.dumps({"new": new, "docked": docked, "kernels": len(kernels),
-                  "faults": general.faults}))
+                  "faults": general.faults, "held": held, "switched": switched}))
 """
 
 
@@ -64,4 +74,5 @@ def test_no_kernel_is_compiled_or_loaded_in_a_tick():
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result["kernels"] >= 15  # the scan found the project's kernels
     assert result["docked"] == "docked" and result["faults"] == []
+    assert "internal_error" in result["held"] and result["switched"] == "fixed"
     assert result["new"] == {}, f"specializations made during ticks: {result['new']}"
