@@ -144,6 +144,7 @@ class SensingModel(NamedTuple):
     g_world: np.ndarray  # (3,)
     face_map: np.ndarray  # (6, 6): wrench at face = face_map @ wrench at sensor origin
     saturation: np.ndarray | None  # (6,) or None when all limits are inf
+    saturation_limits: np.ndarray  # (6,) the limits, inf where none (for the kernel)
 
 
 def sensing_model(params: SensingParams) -> SensingModel:
@@ -160,6 +161,7 @@ def sensing_model(params: SensingParams) -> SensingModel:
         g_world=np.array(params.gravity_world),
         face_map=face_map,
         saturation=None if np.isinf(sat).all() else sat,
+        saturation_limits=sat,
     )
 
 
@@ -257,21 +259,21 @@ def sensing_step(
     repeats = state.repeats + 1 if raw_bytes == state.last_bytes else 1
     if p.frozen_ticks and repeats >= p.frozen_ticks:
         raise _bad_sample("frozen", f"{repeats} bit-identical samples in a row")
-    if model.saturation is not None and (np.abs(x) >= model.saturation).any():
-        raise _bad_sample("saturated", "sensor channel at its saturation limit")
-
     ss = model.ss
-    tared, gravity, comp, y, q_i = (np.empty(6) for _ in range(5))
+    tared, gravity, comp, y, q_i = np.empty((5, 6))  # views of one buffer
     z = np.empty((ss.a.shape[0], 6))  # the filter state after this sample
-    finite = _pipeline(
-        x, state.bias, model.gravity_map, model.g_world, r, bool(p.gravity_compensation),
-        ss.zi_unit if state.z is None else state.z, state.z is None, ss.c, ss.d, ss.a,
-        ss.b, model.face_map, tared, gravity, comp, y, z, q_i,
+    status = _pipeline(
+        x, state.bias, model.saturation_limits, model.gravity_map, model.g_world, r,
+        bool(p.gravity_compensation), ss.zi_unit if state.z is None else state.z,
+        state.z is None, ss.c, ss.d, ss.a, ss.b, model.face_map, tared, gravity, comp, y, z,
+        q_i,
     )  # fmt: skip
+    if status == _SATURATED:
+        raise _bad_sample("saturated", "sensor channel at its saturation limit")
+    if status == _NON_FINITE:
+        raise _bad_sample("non_finite", "non-finite orientation")
     if not p.gravity_compensation:
         comp = tared
-    if not finite:
-        raise _bad_sample("non_finite", "non-finite orientation")
 
     bias, y_kept, tare_left, tare_sum = state.bias, y, state.tare_left, state.tare_sum
     if tare_left:
@@ -288,14 +290,22 @@ def sensing_step(
     return SensingOutput(tared, comp, y, q_i), new_state
 
 
+_OK, _SATURATED, _NON_FINITE = 0, 1, 2  # what _pipeline returns
+
+
 @njit(cache=True, nogil=True)
-def _pipeline(x, bias, gravity_map, g_world, r, compensate, z_in, start, c, d, a, b, face_map,
-              tared, gravity, comp, y, z_out, q_i):  # fmt: skip
+def _pipeline(x, bias, saturation, gravity_map, g_world, r, compensate, z_in, start, c, d, a, b,
+              face_map, tared, gravity, comp, y, z_out, q_i):  # fmt: skip
     """Stages 1-4 of one sample, channel by channel, into tared ... q_i (6,) and the filter
     state z_out (2n, 6): tared = x - bias; gravity = gravity_map (R^T g_world); comp =
     tared - gravity (if ``compensate``); the filter from z_in (or, when ``start``, from the
     steady state of comp: z_in is then zi_unit (2n, 1)): y = c z + d comp, z' = a z + b comp;
-    q_i = [R (face_map y)[:3], R (face_map y)[3:]]. Returns False if q_i is not finite."""
+    q_i = [R (face_map y)[:3], R (face_map y)[3:]]. Returns _SATURATED if some |x| reaches
+    its ``saturation`` limit (inf: none), then the outputs are not written; _NON_FINITE if
+    q_i is not finite; else _OK."""
+    for j in range(6):
+        if abs(x[j]) >= saturation[j]:
+            return _SATURATED
     dim = a.shape[0]
     g0 = g_world[0] * r[0, 0] + g_world[1] * r[1, 0] + g_world[2] * r[2, 0]  # g_s = R^T g
     g1 = g_world[0] * r[0, 1] + g_world[1] * r[1, 1] + g_world[2] * r[2, 1]
@@ -330,7 +340,7 @@ def _pipeline(x, bias, gravity_map, g_world, r, compensate, z_in, start, c, d, a
             value = r[i, 0] * face[o] + r[i, 1] * face[o + 1] + r[i, 2] * face[o + 2]
             q_i[o + i] = value
             total += value * value
-    return math.isfinite(total)
+    return _OK if math.isfinite(total) else _NON_FINITE
 
 
 class SensingPipeline:
