@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from robot.errors import GeometryError, RobotError
 
@@ -139,6 +140,16 @@ def load_wrench_in_sensor(motion) -> np.ndarray:
     )
 
 
+@njit(cache=True, nogil=True)
+def _reading(wrench, bias, std, noise, limit, reading, saturated) -> None:
+    """raw = wrench + bias + std noise per channel; ``saturated`` where |raw| >= limit, the
+    reading clipped into [-limit, limit] (the NumPy expressions, channel by channel)."""
+    for i in range(6):
+        raw = wrench[i] + bias[i] + std[i] * noise[i]
+        saturated[i] = abs(raw) >= limit[i]
+        reading[i] = min(max(raw, -limit[i]), limit[i])
+
+
 class SixAxisSensor:
     """Sampled six-axis sensor on a plant.
 
@@ -155,7 +166,9 @@ class SixAxisSensor:
         self._bias = np.asarray(self.params.bias)
         self._std = np.asarray(self.params.noise_std)
         self._range = np.asarray(self.params.measuring_range)
-        self._neg_range = -self._range
+        # compile (or load) the reading kernel now, not in the first paced tick
+        _reading(np.zeros(6), self._bias, self._std, np.zeros(6), self._range, np.empty(6),
+                 np.empty(6, dtype=bool))  # fmt: skip
         self._last_index: int | None = None
         self._last: SensorSample | None = None
         self._seq = 0
@@ -184,9 +197,9 @@ class SixAxisSensor:
         wrench = np.asarray(true_wrench_in_sensor, dtype=float)
         if wrench.shape != (6,) or not math.isfinite(wrench.sum()):  # NaN/inf: sum non-finite
             raise RobotError(f"true wrench must be 6 finite numbers, got {wrench}")
-        raw = wrench + self._bias + self._std * self._rng.standard_normal(6)
-        saturated = np.abs(raw) >= self._range
-        reading = np.minimum(np.maximum(raw, self._neg_range), self._range)
+        reading, saturated = np.empty(6), np.empty(6, dtype=bool)
+        _reading(wrench, self._bias, self._std, self._rng.standard_normal(6), self._range,
+                 reading, saturated)  # fmt: skip
         reading.flags.writeable = False
         saturated.flags.writeable = False
         sample = SensorSample(self._seq, float(time), reading, saturated)
