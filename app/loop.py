@@ -17,7 +17,11 @@ Per tick (sim time exact: ``control_dt`` per tick, ``n_sub`` plant substeps of `
 6. ``n_sub`` plant substeps: the motion controller (ARSMC or the inverse-dynamics baseline) runs
    at the plant rate, as a servo drive's lower computer does, on the 5 ms leg reference
    extrapolated to second order; contact (robot/contact) and the injected wrench act at the
-   end face; the docking phase (robot/docking_state) is updated.
+   end face; the docking phase (robot/docking_state) is updated. In the common case (ARSMC,
+   no latched fault, no motion blend) each substep is one compiled call
+   (app/substep_kernel.py) inside ``StewartPlant.run_steps``; the first substep it does not
+   pass, and every other case, runs on the general path, substep by substep, with the same
+   arithmetic (the two paths agree to the bit: tests/app/test_gated_arsmc.py).
 
 Faults never crash the loop: bad sensor data, an unreachable reference or a diverging plant
 latch a named fault and the robot holds its measured pose. Sensor data is never replaced by a
