@@ -90,14 +90,7 @@ def leg_reference(
         kk.as_kernel_array(x_e_dot, _SHAPE6, "x_e_dot"),
         kk.as_kernel_array(x_e_ddot, _SHAPE6, "x_e_ddot"),
     )
-    return LegReference(
-        out[kk.REF_P : kk.REF_P + 3],
-        out[kk.REF_R : kk.REF_R + 9].reshape(3, 3),
-        out[kk.REF_FACE : kk.REF_FACE + 6],
-        out[kk.REF_LENGTHS : kk.REF_LENGTHS + 6],
-        out[kk.REF_RATES : kk.REF_RATES + 6],
-        out[kk.REF_ACCELERATIONS : kk.REF_ACCELERATIONS + 6],
-    )
+    return LegReference(*kk.unpack_reference(out))
 
 
 def leg_reference_numpy(

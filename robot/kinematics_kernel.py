@@ -427,6 +427,19 @@ def leg_rates_accelerations(geo, p, R, v, w, a, w_dot):
     return rates, acc
 
 
+def unpack_reference(out: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(p (3,), R (3, 3), face (6,), lengths, rates, accelerations (6,) each): views of a
+    :func:`face_reference` buffer (layout ``REF_*``)."""
+    return (
+        out[REF_P : REF_P + 3],
+        out[REF_R : REF_R + 9].reshape(3, 3),
+        out[REF_FACE : REF_FACE + 6],
+        out[REF_LENGTHS : REF_LENGTHS + 6],
+        out[REF_RATES : REF_RATES + 6],
+        out[REF_ACCELERATIONS : REF_ACCELERATIONS + 6],
+    )
+
+
 def as_kernel_array(x, shape: tuple[int, ...], name: str) -> np.ndarray:
     """``x`` as a C-contiguous writable float64 array of ``shape`` (copied only if needed),
     so every call meets the same compiled specialisation; RobotError on another shape."""

@@ -44,17 +44,6 @@ def _motion(rng: np.random.Generator, offset: bool = True):
     return face_d_dot, face_d_ddot, x_e, x_e_dot, x_e_ddot
 
 
-def _unpack(out: np.ndarray):
-    return (
-        out[kk.REF_P : kk.REF_P + 3],
-        out[kk.REF_R : kk.REF_R + 9].reshape(3, 3),
-        out[kk.REF_FACE : kk.REF_FACE + 6],
-        out[kk.REF_LENGTHS : kk.REF_LENGTHS + 6],
-        out[kk.REF_RATES : kk.REF_RATES + 6],
-        out[kk.REF_ACCELERATIONS : kk.REF_ACCELERATIONS + 6],
-    )
-
-
 def test_geometry_vector_packs_the_geometry_once():
     np.testing.assert_array_equal(GEO[kk.GEO_BASE : kk.GEO_BASE + 18], G.base_points.ravel())
     np.testing.assert_array_equal(
@@ -102,13 +91,15 @@ def test_face_reference_is_the_planned_pose_plus_the_offset():
     rotational offset turns the platform about the face centre, which stays put."""
     face_d = _face6(HOME6 + np.array([0.02, -0.01, 0.03, 0.05, -0.04, 0.1]))
     zero = np.zeros(6)
-    p, R, face, *_ = _unpack(kk.face_reference(GEO, face_d, zero, zero, zero, zero, zero))
+    p, R, face, *_ = kk.unpack_reference(
+        kk.face_reference(GEO, face_d, zero, zero, zero, zero, zero)
+    )
     p_d, R_d = kin.pose_to_matrix(face_d)
     np.testing.assert_allclose(R, R_d, rtol=0, atol=1e-16)
     np.testing.assert_allclose(p + R @ G.face_in_platform, p_d, rtol=0, atol=1e-16)
     np.testing.assert_array_equal(face, face_d)
     x_e = np.r_[0.0, 0.0, 0.0, 0.01, -0.02, 0.03]
-    p2, R2, *_ = _unpack(kk.face_reference(GEO, face_d, zero, zero, x_e, zero, zero))
+    p2, R2, *_ = kk.unpack_reference(kk.face_reference(GEO, face_d, zero, zero, x_e, zero, zero))
     np.testing.assert_allclose(R2, kin.so3_exp(x_e[3:]) @ R_d, rtol=0, atol=1e-16)
     np.testing.assert_allclose(p2 + R2 @ G.face_in_platform, p_d, rtol=0, atol=1e-15)
 
