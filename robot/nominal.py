@@ -35,7 +35,6 @@ from robot.errors import RobotError
 from robot.geometry import StewartGeometry
 from robot.kinematics import jacobian
 from robot.pin_model import ChainModel
-from robot.plant_kernel import leg_space_terms
 
 _I3 = np.eye(3)
 
@@ -93,9 +92,6 @@ class NominalModel:
         self.cache_tolerance = float(cache_tolerance)
         self._chain = ChainModel(geometry, gravity=gravity)
         self._zero_v = np.zeros(self._chain.model.nv)
-        idx, nv = self._chain.idx, self._chain.model.nv
-        passive = np.setdiff1d(np.arange(nv), idx.prismatic_v)
-        self._leg_columns = (passive.astype(np.int64), np.asarray(idx.prismatic_v, np.int64))
         self._prox = pin.ProximalSettings(1e-12, 0.0, 1)
         self._key: list[float] | None = None  # p and R of the cached pose
         self._cached: tuple[np.ndarray, np.ndarray, LegDynamics] | None = None
@@ -150,13 +146,7 @@ class NominalModel:
             c.model, c.data, q, self._zero_v, self._zero_v, c.cms, c.cds, self._prox
         )
         jc = pin.getConstraintsJacobian(c.model, c.data, c.cms, c.cds)
-        S, inertia, gravity = np.empty((c.model.nv, 6)), np.empty((6, 6)), np.empty(6)
-        try:  # S from Jc S = 0, then S^T M S and S^T g, compiled (~3 us against ~10 us)
-            leg_space_terms(jc, c.data.M, c.data.nle, *self._leg_columns, S, inertia, gravity)
-        except np.linalg.LinAlgError:
-            raise RobotError(
-                "singular closed-chain configuration: passive joints undetermined"
-            ) from None
+        S, inertia, gravity = c.leg_space_terms(jc, c.data.M, c.data.nle)  # compiled
         dyn = LegDynamics(inertia=inertia, gravity_forces=gravity)
         dyn.inertia.flags.writeable = False
         dyn.gravity_forces.flags.writeable = False

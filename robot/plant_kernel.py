@@ -180,6 +180,41 @@ def state_frames(
 
 
 @njit(cache=True, nogil=True)
+def leg_joints(
+    p: np.ndarray,
+    R: np.ndarray,
+    platform_points: np.ndarray,
+    base_points: np.ndarray,
+    leg_rotations: np.ndarray,
+    l0: np.ndarray,
+    u1_q: np.ndarray,
+    u2_q: np.ndarray,
+    prismatic_q: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Write into ``out`` (nq,) each leg's universal angles and prismatic joint for the
+    platform pose (p [m], R): the leg vector d = R r + (p - b) in the leg's base frame (the
+    leg points along ``R_leg Rx(a1) Ry(a2) e_z``), a1 = atan2(-d_y, d_z),
+    a2 = atan2(d_x, hypot(d_y, d_z)), prismatic = |d| - l0. ``platform_points`` (6, 3) in
+    platform axes, ``base_points`` (6, 3) and ``leg_rotations`` (6, 3, 3) in the world, the
+    joints' q indices (6,) each (:meth:`robot.pin_model.ChainModel.configuration_numpy`)."""
+    for i in range(6):
+        r = platform_points[i]
+        L = leg_rotations[i]
+        b = base_points[i]
+        d0 = (R[0, 0] * r[0] + R[0, 1] * r[1] + R[0, 2] * r[2]) + (p[0] - b[0])
+        d1 = (R[1, 0] * r[0] + R[1, 1] * r[1] + R[1, 2] * r[2]) + (p[1] - b[1])
+        d2 = (R[2, 0] * r[0] + R[2, 1] * r[1] + R[2, 2] * r[2]) + (p[2] - b[2])
+        x = L[0, 0] * d0 + L[1, 0] * d1 + L[2, 0] * d2  # R_leg^T d
+        y = L[0, 1] * d0 + L[1, 1] * d1 + L[2, 1] * d2
+        z = L[0, 2] * d0 + L[1, 2] * d1 + L[2, 2] * d2
+        h = math.hypot(y, z)
+        out[u1_q[i]] = math.atan2(-y, z)
+        out[u2_q[i]] = math.atan2(x, h)
+        out[prismatic_q[i]] = math.hypot(x, h) - l0[i]
+
+
+@njit(cache=True, nogil=True)
 def close_loops(
     q: np.ndarray,
     ff_q: int,
@@ -194,19 +229,12 @@ def close_loops(
     prismatic_q: np.ndarray,
     out: np.ndarray,
 ) -> float:
-    """Fill ``out`` (nq,) with ``q`` whose legs' joints are re-solved from the platform pose so
-    every loop closes; return the residual of ``q`` before that [m] (largest distance between a
-    leg tip and its platform joint point).
-
-    The formulas of :meth:`robot.pin_model.ChainModel.configuration` (leg vector d in the
-    leg's base frame, a1 = atan2(-d_y, d_z), a2 = atan2(d_x, hypot(d_y, d_z)), prismatic
-    |d| - l0) and of its tip points (Rx(a1) Ry(a2) e_z scaled by the leg length);
-    ``platform_points`` (6, 3) in platform axes, ``base_points`` (6, 3) and ``leg_rotations``
-    (6, 3, 3) in the world, joint q indices (6,) each. The free-flyer is copied bit for bit.
-    """
+    """Fill ``out`` (nq,) with ``q`` whose legs' joints are re-solved (:func:`leg_joints`) from
+    the platform pose so every loop closes; return the residual of ``q`` before that [m]
+    (largest distance between a leg tip, where q's own joints put it, and its platform joint
+    point). The free-flyer is copied bit for bit; R0, p0 its joint placement."""
     R = platform_rotation(q, ff_q, R0)
     p = p0 + R0 @ q[ff_q : ff_q + 3]
-    out[:] = q
     worst = 0.0
     for i in range(6):
         r = platform_points[i]
@@ -215,23 +243,17 @@ def close_loops(
         P0 = p[0] + (R[0, 0] * r[0] + R[0, 1] * r[1] + R[0, 2] * r[2])
         P1 = p[1] + (R[1, 0] * r[0] + R[1, 1] * r[1] + R[1, 2] * r[2])
         P2 = p[2] + (R[2, 0] * r[0] + R[2, 1] * r[1] + R[2, 2] * r[2])
-        d0, d1, d2 = P0 - b[0], P1 - b[1], P2 - b[2]
-        x = L[0, 0] * d0 + L[1, 0] * d1 + L[2, 0] * d2  # R_leg^T d
-        y = L[0, 1] * d0 + L[1, 1] * d1 + L[2, 1] * d2
-        z = L[0, 2] * d0 + L[1, 2] * d1 + L[2, 2] * d2
-        h = math.hypot(y, z)
-        a1, a2, s = q[u1_q[i]], q[u2_q[i]], q[prismatic_q[i]]
-        out[u1_q[i]] = math.atan2(-y, z)
-        out[u2_q[i]] = math.atan2(x, h)
-        out[prismatic_q[i]] = math.hypot(x, h) - l0[i]
         # the tip where q's own joints put it: base + length R_leg Rx(a1) Ry(a2) e_z
+        a1, a2 = q[u1_q[i]], q[u2_q[i]]
         c2 = math.cos(a2)
         e0, e1, e2 = math.sin(a2), -math.sin(a1) * c2, math.cos(a1) * c2
-        length = l0[i] + s
+        length = l0[i] + q[prismatic_q[i]]
         t0 = b[0] + length * (L[0, 0] * e0 + L[0, 1] * e1 + L[0, 2] * e2) - P0
         t1 = b[1] + length * (L[1, 0] * e0 + L[1, 1] * e1 + L[1, 2] * e2) - P1
         t2 = b[2] + length * (L[2, 0] * e0 + L[2, 1] * e1 + L[2, 2] * e2) - P2
         worst = max(worst, t0 * t0 + t1 * t1 + t2 * t2)
+    out[:] = q
+    leg_joints(p, R, platform_points, base_points, leg_rotations, l0, u1_q, u2_q, prismatic_q, out)
     return math.sqrt(worst)
 
 
@@ -363,23 +385,10 @@ def configuration(
     out: np.ndarray,
 ) -> None:
     """Fill ``out`` (nq,) with the tree configuration that closes every loop at the platform
-    pose (p [m], R): :meth:`robot.pin_model.ChainModel.configuration_numpy` (its formulas,
-    as in :func:`close_loops`), the free-flyer ``[R0_inv p + p0_inv, quaternion(R0_inv R)]``
-    relative to the platform joint placement whose inverse is (R0_inv, p0_inv)."""
-    for i in range(6):
-        r = platform_points[i]
-        L = leg_rotations[i]
-        b = base_points[i]
-        d0 = (R[0, 0] * r[0] + R[0, 1] * r[1] + R[0, 2] * r[2]) + (p[0] - b[0])
-        d1 = (R[1, 0] * r[0] + R[1, 1] * r[1] + R[1, 2] * r[2]) + (p[1] - b[1])
-        d2 = (R[2, 0] * r[0] + R[2, 1] * r[1] + R[2, 2] * r[2]) + (p[2] - b[2])
-        x = L[0, 0] * d0 + L[1, 0] * d1 + L[2, 0] * d2  # R_leg^T d
-        y = L[0, 1] * d0 + L[1, 1] * d1 + L[2, 1] * d2
-        z = L[0, 2] * d0 + L[1, 2] * d1 + L[2, 2] * d2
-        h = math.hypot(y, z)
-        out[u1_q[i]] = math.atan2(-y, z)
-        out[u2_q[i]] = math.atan2(x, h)
-        out[prismatic_q[i]] = math.hypot(x, h) - l0[i]
+    pose (p [m], R): :func:`leg_joints`, and the free-flyer
+    ``[R0_inv p + p0_inv, quaternion(R0_inv R)]`` relative to the platform joint placement
+    whose inverse is (R0_inv, p0_inv)."""
+    leg_joints(p, R, platform_points, base_points, leg_rotations, l0, u1_q, u2_q, prismatic_q, out)
     Rf = np.empty((3, 3))
     for a in range(3):
         out[ff_q + a] = p0_inv[a] + (
@@ -430,6 +439,7 @@ __all__ = [
     "close_loops",
     "configuration",
     "generalized_forces",
+    "leg_joints",
     "leg_space_terms",
     "load_wrench",
     "platform_rotation",
