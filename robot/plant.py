@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, NoReturn
 
 import numpy as np
 import pinocchio as pin
@@ -111,11 +111,26 @@ def _floats(x, name: str) -> np.ndarray:
         raise RobotError(f"{name} must be numbers: {exc}") from None
 
 
+def _step_inputs(leg_forces, wrench) -> tuple[np.ndarray, np.ndarray]:
+    """(forces (6,), wrench (6,)) as float arrays (no wrench: zero), or RobotError naming the
+    bad one (finiteness is the step kernels' to test)."""
+    f_cmd = _floats(leg_forces, "leg_forces")
+    w = _ZERO6 if wrench is None else _floats(wrench, "wrench")
+    if f_cmd.shape != (N_LEGS,) or w.shape != (6,):
+        _refuse(leg_forces, wrench)
+    return f_cmd, w
+
+
+def _refuse(leg_forces, wrench) -> NoReturn:
+    """RobotError with the reason: a shape or a non-finite value of the forces or wrench."""
+    _input(leg_forces, N_LEGS, "leg_forces")
+    if wrench is not None:
+        _input(wrench, 6, "wrench")
+    raise RobotError("leg_forces and wrench must be finite")  # (not reached)
+
+
 def _input(x, n: int, name: str) -> np.ndarray:
-    try:
-        arr = np.asarray(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise RobotError(f"{name} must be numbers: {exc}") from None
+    arr = _floats(x, name)
     if arr.shape != (n,):
         raise RobotError(f"{name} must have shape ({n},), got {arr.shape}")
     if not math.isfinite(float(arr.sum())):  # any NaN/inf makes the sum non-finite
@@ -283,7 +298,6 @@ class StewartPlant:
                 v, np.zeros(self._nv), self._dt, np.empty(self._nv), np.empty(self._nv)
             )
         all_finite(st.q.copy(), st.q.copy())  # q_new, as the steps check it
-        all_finite(st.q.copy(), st.v.copy())
 
     def warm_contact_step(self, contact, p_fixed, R_fixed) -> None:
         """Compile (or load) :meth:`step_in_contact`'s kernel for ``contact`` now, with the
@@ -334,11 +348,7 @@ class StewartPlant:
         extends; saturated at the force limit) and the external wrench ``face_wrench_world``
         (6,) [N, N*m] the environment exerts on the movable segment at the end-face centre,
         world axes (default none). Non-finite input raises RobotError, state unchanged."""
-        f_cmd = _floats(leg_forces, "leg_forces")
-        wrench = _ZERO6 if face_wrench_world is None else _floats(face_wrench_world, "wrench")
-        if f_cmd.shape != (N_LEGS,) or wrench.shape != (6,):
-            _input(leg_forces, N_LEGS, "leg_forces")  # raises with the reason
-            _input(face_wrench_world, 6, "wrench")
+        f_cmd, wrench = _step_inputs(leg_forces, face_wrench_world)
         st = self._state
         tau, legs, stops = np.zeros(self._nv), np.empty((3, 6)), np.zeros(6, dtype=bool)
         finite = generalized_forces(
@@ -346,9 +356,7 @@ class StewartPlant:
             self._face_in_platform, tau, legs, stops,
         )  # fmt: skip
         if not finite:  # NaN/inf in the command or the wrench: nothing changed
-            _input(leg_forces, N_LEGS, "leg_forces")  # raises with the reason
-            _input(face_wrench_world, 6, "wrench")
-            raise RobotError("leg_forces and wrench must be finite")  # (not reached)
+            _refuse(leg_forces, face_wrench_world)
         self._advance(st, tau, legs, stops, wrench if wrench is _ZERO6 else _frozen(wrench))
 
     def step_in_contact(self, leg_forces, injected_wrench, contact, p_fixed, R_fixed):
@@ -362,11 +370,7 @@ class StewartPlant:
         (:mod:`robot.contact_step`). Returns that state's ContactResult. Non-finite input
         raises RobotError, state unchanged.
         """
-        f_cmd = _floats(leg_forces, "leg_forces")
-        injected = _floats(injected_wrench, "wrench")
-        if f_cmd.shape != (N_LEGS,) or injected.shape != (6,):
-            _input(leg_forces, N_LEGS, "leg_forces")  # raises with the reason
-            _input(injected_wrench, 6, "wrench")
+        f_cmd, injected = _step_inputs(leg_forces, injected_wrench)
         st = self._state
         consts, n, size = contact.kernel_inputs
         frames, out, engaged = np.empty((9, 3)), np.empty(size), np.empty(n, np.bool_)
@@ -379,10 +383,8 @@ class StewartPlant:
         if self._frames.state is not st:  # the frames of st came with the contact
             self._frames = _StateFrames(st, frames)  # views made on first use
         result = contact.result_of(out, engaged, status, gap, f_max, energy)
-        if not finite:
-            _input(leg_forces, N_LEGS, "leg_forces")  # raises with the reason
-            _input(injected_wrench, 6, "wrench")
-            raise RobotError("contact wrench must be finite")
+        if not finite:  # NaN/inf in the command or the injected wrench: nothing changed
+            _refuse(leg_forces, injected_wrench)
         wrench.setflags(write=False)
         self._advance(st, tau, legs, stops, wrench)
         return result
@@ -411,9 +413,7 @@ class StewartPlant:
         taken; a failed loop-closure check returns to the last checked state and raises
         PlantDivergedError, as :meth:`step` does.
         """
-        c = self._chain
-        model, data, cms, cds, prox = c.model, c.data, c.cms, c.cds, self._prox
-        dt, nv, every = self._dt, self._nv, self._check_every
+        data, nv, every = self._chain.data, self._nv, self._check_every
         st = self._state
         q, v, count = st.q, st.v, st.step_count
         last = None  # (prev_q, prev_v, ddq, legs, stops, wrench, lambda) of the last step
@@ -427,13 +427,7 @@ class StewartPlant:
                 stops[:] = False
                 if not forces(q, v, k, tau, legs, stops, wrench):
                     break
-                ddq = pin.constraintDynamics(model, data, q, v, tau, cms, cds, prox)
-                v_new, dq = np.empty(nv), np.empty(nv)
-                finite = advance_velocity(v, ddq, dt, v_new, dq)
-                q_new = pin.integrate(model, q, dq)
-                if not (finite and all_finite(q_new, q_new)):
-                    t = count * dt  # the step's start, as step() reports it
-                    raise PlantDivergedError(f"plant state went non-finite at t = {t:.4f} s")
+                q_new, v_new, ddq = self._integrate(q, v, tau, count)
                 if last is None:  # the previous step's buffers are held by a state
                     spare = np.empty((3, 6)), np.zeros(6, dtype=bool), np.empty(6)
                 else:
@@ -454,16 +448,24 @@ class StewartPlant:
         """Integrate one step from ``st`` under the generalized forces ``tau`` (nv,); ``legs``
         (3, 6) [N] actuator/friction/end-stop forces, ``stops`` (6,) end-stop contact and
         ``wrench`` (6,) are recorded in the new state."""
-        c = self._chain
-        q, v = st.q, st.v
+        q_new, v_new, ddq = self._integrate(st.q, st.v, tau, st.step_count)
+        lam = self._chain.data.lambda_c.copy()  # Pinocchio's data: the next call rewrites it
+        self._commit(st.step_count + 1, q_new, v_new, st.q, st.v, ddq, legs, stops, wrench, lam)
+
+    def _integrate(self, q, v, tau, count: int):
+        """(q_new, v_new, ddq) of one step from (q, v) under ``tau``: the closed-chain
+        acceleration (``pin.constraintDynamics``), v_new = v + ddq dt, q_new = q (+) v_new dt
+        (``pin.integrate``). PlantDivergedError, reporting step ``count``'s start time, if the
+        new state is not finite."""
+        c, dt = self._chain, self._dt
         ddq = pin.constraintDynamics(c.model, c.data, q, v, tau, c.cms, c.cds, self._prox)
-        dt = self._dt
-        v_new = v + ddq * dt
-        q_new = pin.integrate(c.model, q, v_new * dt)
-        if not all_finite(q_new, v_new):
-            raise PlantDivergedError(f"plant state went non-finite at t = {self.time:.4f} s")
-        lam = c.data.lambda_c.copy()  # a view of Pinocchio's data: the next call rewrites it
-        self._commit(st.step_count + 1, q_new, v_new, q, v, ddq, legs, stops, wrench, lam)
+        v_new, dq = np.empty(self._nv), np.empty(self._nv)
+        finite = advance_velocity(v, ddq, dt, v_new, dq)
+        q_new = pin.integrate(c.model, q, dq)
+        if not (finite and all_finite(q_new, q_new)):
+            t = count * dt
+            raise PlantDivergedError(f"plant state went non-finite at t = {t:.4f} s")
+        return q_new, v_new, ddq
 
     def _commit(self, count, q, v, prev_q, prev_v, ddq, legs, stops, wrench, lam) -> None:
         """Make the state after step ``count`` (arrays made read-only; ``lam`` the step's
