@@ -16,11 +16,11 @@ and no friction (what both controllers are told, DESIGN.md section 5):
   computed exactly as ``-Lambda ldd0 - S^T g`` with ldd0 the leg accelerations of the
   constrained model under zero leg force.
 
-Cost (benchmarks/plant.py, this shared 2-core machine): gravity + inertia together ~50 us per
-new pose (IK configuration, one ``constraintDynamics`` pass at rest that fills M, g and the
-loops' Jacobian, an 18 x 18 solve for S); a repeated call at the same pose hits a one-entry
-cache (exact match, or within ``cache_tolerance`` [m, and rotation-matrix entries] if set),
-~3 us; ``bias_leg_forces`` ~85 us.
+Cost (this shared 2-core machine): gravity + inertia together ~40 us per new pose (the
+compiled IK configuration, one ``constraintDynamics`` pass at rest that fills M, g and the
+loops' Jacobian, the compiled 18 x 18 solve for S and its products); a repeated call at the
+same pose hits a one-entry cache (exact match, or within ``cache_tolerance`` [m, and
+rotation-matrix entries] if set), ~2 us; ``bias_leg_forces`` ~85 us.
 """
 
 from __future__ import annotations
