@@ -41,11 +41,11 @@ from __future__ import annotations
 import threading
 from collections import deque
 from dataclasses import replace
+from functools import partial
 from typing import NamedTuple
 
 import numpy as np
 
-from app.gated_arsmc import OK as GATE_OK
 from app.injection import InjectionError, WrenchInjector
 from app.loop_config import MOTION_CONTROLLERS, LoopConfig, LoopError, TickRecord
 from app.reference import LegReference, leg_reference
@@ -600,12 +600,12 @@ class DockingLoop:
         u_ff = self.nominal.leg_dynamics(warm.p, warm.R).gravity_forces
         for q, v in ((st.q, st.v), (st.q.copy(), st.v.copy())):
             substep_forces(
-                q, v, 0, fc.legs_at, fc.l0, fc.bounds, *rows, warm.accelerations, u_ff, gains,
+                fc.legs_at, fc.l0, fc.bounds, *rows, warm.accelerations, u_ff, gains,
                 np.zeros((n, 6)), *self.plant.force_constants, *fc.contact, fc.thresholds,
                 fc.seat_tolerance, self.arsmc.state.m_hat.copy(), np.empty((2, 6)),
-                np.zeros(1, np.int64), np.empty(fc.out_size), np.empty(fc.n_pins, np.bool_),
-                np.empty(4), np.zeros(st.v.shape[0]), np.empty((3, 6)), np.zeros(6, bool),
-                np.empty(6),
+                np.zeros(3, np.int64), np.empty(fc.out_size), np.empty(fc.n_pins, np.bool_),
+                np.empty(5), q, v, 0, np.zeros(st.v.shape[0]), np.empty((3, 6)),
+                np.zeros(6, bool), np.empty(6),
             )  # fmt: skip
 
     def _substeps(self, ref: LegReference, dyn, t0: float):
@@ -656,43 +656,33 @@ class DockingLoop:
             self._arsmc_gains = (ctl.params, gains)
         injected = self.injector.wrenches([t0 + k * h for k in range(n)])
         m_hat = ctl.state.m_hat.copy()
-        commanded, phase = np.empty((2, 6)), np.array([PHASE_CODE[self.phase]])
-        out, engaged, scalars = np.empty(fc.out_size), np.empty(fc.n_pins, np.bool_), np.empty(4)
-        head = (fc.legs_at, fc.l0, fc.bounds, lengths, rates, ref.accelerations, dyn.gravity_forces)
-        tail = (*fc.contact, fc.thresholds, fc.seat_tolerance, m_hat, commanded, phase, out,
-                engaged, scalars)  # fmt: skip
-        plant_constants = self.plant.force_constants
-
-        passed = [0, phase[0]]  # substeps the kernel passed; the phase before the last one
-
-        def forces(q, v, k, tau, legs, stops, step_wrench):
-            before = phase[0]
-            ok = substep_forces(
-                q, v, k, *head, gains, injected, *plant_constants, *tail, tau, legs, stops,
-                step_wrench,
-            ) == GATE_OK  # fmt: skip
-            if ok:
-                passed[0], passed[1] = k + 1, before
-                self.last_command = (commanded[0], lengths[k], rates[k])
-            return ok
-
+        commanded = np.empty((2, 6))
+        # [phase code, the code before the last substep taken, substeps taken]
+        phase = np.array([PHASE_CODE[self.phase], PHASE_CODE[self.phase], 0])
+        out, engaged, scalars = np.empty(fc.out_size), np.empty(fc.n_pins, np.bool_), np.empty(5)
+        forces = partial(
+            substep_forces, fc.legs_at, fc.l0, fc.bounds, lengths, rates, ref.accelerations,
+            dyn.gravity_forces, gains, injected, *self.plant.force_constants, *fc.contact,
+            fc.thresholds, fc.seat_tolerance, m_hat, commanded, phase, out, engaged, scalars,
+        )  # fmt: skip
         try:
             taken = self.plant.run_steps(n, forces)
         except PlantDivergedError:
             # as the general path: the controller has run for the step that diverged, the
             # phase has not (it advances after a step), the tick's contact is not reported
-            phase[0] = passed[1]
+            phase[0] = phase[1]
             raise
         finally:
             self.phase = PHASES[int(phase[0])]
-            if passed[0]:
+            passed = int(phase[2])
+            if passed:
                 u, s = commanded[0].copy(), commanded[1].copy()
                 ctl.commit(m_hat, s)
                 self._u, self._sliding = u, s
-                self.last_command = (u, lengths[passed[0] - 1], rates[passed[0] - 1])
+                self.last_command = (u, lengths[passed - 1], rates[passed - 1])
         if not taken:
             return 0, None
-        status, gap, f_max, energy = scalars.tolist()
+        status, gap, f_max, energy, _ = scalars.tolist()
         return taken, self.contact.result_of(out, engaged, int(status), gap, f_max, energy)
 
     def _gated_command(self, x, x_dot, l_d, ld_dot, ref, dyn, t):

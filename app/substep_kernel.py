@@ -28,9 +28,6 @@ REFUSED_FORCES = 4  # the gate passed but the plant would refuse the forces (non
 
 @njit(cache=True, nogil=True)
 def substep_forces(
-    q: np.ndarray,
-    v: np.ndarray,
-    k: int,
     legs_at: np.ndarray,
     l0: np.ndarray,
     bounds: np.ndarray,
@@ -56,12 +53,19 @@ def substep_forces(
     out: np.ndarray,
     engaged: np.ndarray,
     scalars: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    k: int,
     tau: np.ndarray,
     legs: np.ndarray,
     stops: np.ndarray,
     wrench: np.ndarray,
-) -> int:
-    """The forces of substep ``k`` from the plant state (q, v); returns OK (0) to take it.
+) -> bool:
+    """The forces of substep ``k`` from the plant state (q, v); True to take the step.
+
+    The constants come first and the per-step arguments (q ... wrench) last, so that
+    ``functools.partial(substep_forces, legs_at, ..., scalars)`` is the ``forces`` callback of
+    :meth:`robot.plant.StewartPlant.run_steps` with no Python frame in between.
 
     Inputs: ``legs_at`` int64 [first leg q index, first leg v index, stride] and ``l0`` (6,)
     the leg lengths at zero stroke [m] (leg length = l0 + prismatic q); the gate's
@@ -71,13 +75,14 @@ def substep_forces(
     constants (layout ... face); the contact's (consts, p_fixed, R_fixed); the phase
     ``thresholds`` (:func:`robot.docking_state.phase_thresholds`) and the seat tolerance [m].
 
-    State, advanced only when OK: ``m_hat`` (6,) ARSMC's estimate, ``phase`` int64 (1,).
-    Outputs when OK: ``commanded`` (2, 6) the leg forces [N] and ARSMC's s [m/s]; ``out``,
-    ``engaged`` (robot.contact_kernel's) and ``scalars`` (4,) [status, gap, max force,
-    energy] of the contact at this state; tau, legs, stops, wrench as
-    ``robot.plant.StewartPlant.run_steps`` wants. Otherwise the first gate check not passed
-    (app.gated_arsmc's codes) or REFUSED_FORCES, and nothing but the scratch of tau ... wrench
-    written.
+    State, advanced only when taken: ``m_hat`` (6,) ARSMC's estimate; ``phase`` int64 (3,)
+    [docking phase code, the code before the last substep taken, substeps taken (k + 1 of
+    the last one)]. Outputs when taken: ``commanded`` (2, 6) the leg forces [N] and ARSMC's
+    s [m/s]; ``out``, ``engaged`` (robot.contact_kernel's) and ``scalars`` (5,) [status,
+    gap, max force, energy, OK] of the contact at this state; tau, legs, stops, wrench as
+    ``robot.plant.StewartPlant.run_steps`` wants. Refused (False): ``scalars[4]`` is the
+    first gate check not passed (app.gated_arsmc's codes) or REFUSED_FORCES, and nothing
+    else but the scratch of tau ... wrench is written.
     """
     iq, iv, stride = legs_at[0], legs_at[1], legs_at[2]
     x = l0 + q[iq : iq + 6 * stride : stride]  # as StewartPlant.leg_lengths
@@ -88,25 +93,29 @@ def substep_forces(
         gains[0], gains[1], gains[2], gains[3], gains[4], gains[5], gains[6], u, s, m_new,
     )  # fmt: skip
     if status != OK:
-        return status
+        scalars[4] = status
+        return False
     frames, out_k, engaged_k = np.empty((9, 3)), np.empty(out.shape[0]), np.empty_like(engaged)
     finite, cstatus, gap, f_max, energy = contact_step_forces(
         u, injected[k], q, v, layout, limits, R0, p0, face, consts, p_fixed, R_fixed, frames,
         out_k, engaged_k, wrench, tau, legs, stops,
     )  # fmt: skip
     if not finite:
-        return REFUSED_FORCES
+        scalars[4] = REFUSED_FORCES
+        return False
     n = engaged.shape[0]
     depth = out_k[N_FIXED_OUT : N_FIXED_OUT + n]  # force, torque, face force, depths, ...
     seated = gap <= seat_tolerance
+    phase[1] = phase[0]
     phase[0] = next_phase_code(phase[0], f_max, depth, engaged_k, seated, thresholds)
+    phase[2] = k + 1
     m_hat[:] = m_new
     commanded[0] = u
     commanded[1] = s
     out[:] = out_k
     engaged[:] = engaged_k
-    scalars[0], scalars[1], scalars[2], scalars[3] = cstatus, gap, f_max, energy
-    return OK
+    scalars[0], scalars[1], scalars[2], scalars[3], scalars[4] = cstatus, gap, f_max, energy, OK
+    return True
 
 
 __all__ = ["REFUSED_FORCES", "substep_forces"]
