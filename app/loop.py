@@ -48,7 +48,7 @@ import numpy as np
 
 from app.injection import InjectionError, WrenchInjector
 from app.loop_config import MOTION_CONTROLLERS, LoopConfig, LoopError, TickRecord
-from app.reference import LegReference, leg_reference
+from app.reference import LegReference, checked_leg_reference, leg_reference
 from app.safety import (
     GateLimits,
     OverrunWatchdog,
@@ -165,6 +165,8 @@ class DockingLoop:
         self.plant.warm_contact_step(self.contact, *self.fixed_face)
         warm = self._hold_reference(self.plant.platform_pose())
         check_pose(self.geometry, warm.p, warm.R, margin=self.config.reference_margin)
+        face = warm.face
+        checked_leg_reference(self.geometry, face, _ZERO6, _ZERO6, _ZERO6, _ZERO6, _ZERO6)
         self.injector = WrenchInjector()
         self.gate_limits = GateLimits.for_geometry(self.geometry, self.config.safety)
         self._batch_constants = _BatchConstants.of(self)
@@ -471,7 +473,7 @@ class DockingLoop:
         t = self.t
         self._scheduled(t)
         sample = self.sensor.read(plant)
-        _, R_ws = plant.sensor_pose()
+        R_ws = plant.platform_pose()[1]  # the sensor axes are the platform's
         sensed = None
         try:
             sensed = self.sensing.step(sample.wrench_in_sensor, sample.seq, R_ws)
@@ -560,13 +562,11 @@ class DockingLoop:
                 return self._backoff_reference(matrix_to_pose(p + R @ g.face_in_platform, R))
             return self._hold_reference(self.hold_pose)
         x_d, v_d, a_d = plan
-        if adm is None:
-            ref = leg_reference(g, x_d, v_d, a_d, self._last_x_e(), _ZERO6, _ZERO6)
-        else:
-            # x_e'' is not fed forward: see app/reference.py
-            ref = leg_reference(g, x_d, v_d, a_d, adm.x_e, adm.x_e_dot, _ZERO6)
-        check = check_pose(g, ref.p, ref.R, margin=self.config.reference_margin)
-        if not check.reachable:
+        x_e, x_e_dot = (self._last_x_e(), _ZERO6) if adm is None else (adm.x_e, adm.x_e_dot)
+        # x_e'' is not fed forward: see app/reference.py
+        margin = self.config.reference_margin
+        ref, reachable = checked_leg_reference(g, x_d, v_d, a_d, x_e, x_e_dot, _ZERO6, margin)
+        if not reachable:
             self._fault("unreachable_reference")
             return self._hold_reference(self.hold_pose)
         return ref
@@ -575,7 +575,7 @@ class DockingLoop:
         """Compile (or load) control/'s kernels (sensing, fractional admittance, ARSMC) on
         throw-away states, so that the first tick does not pay for it."""
         model = sensing_model(self._sensing_params())
-        R_ws = self.plant.sensor_pose()[1]  # read-only, like the sensor's samples
+        R_ws = self.plant.platform_pose()[1]  # read-only, like the sensor's samples
         state = sensing_initial_state()
         for stamp in (0.0, 1.0):  # the first sample starts the filter, the next goes on
             sample = np.array([1.0, 2.0, 3.0, 0.1, 0.2, 0.3]) + stamp

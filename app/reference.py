@@ -42,6 +42,7 @@ from robot.kinematics import (
     rpy_rate_matrix_dot,
     so3_exp,
 )
+from robot.reachability import within_limits
 
 _SHAPE6 = (6,)
 
@@ -91,6 +92,33 @@ def leg_reference(
         kk.as_kernel_array(x_e_ddot, _SHAPE6, "x_e_ddot"),
     )
     return LegReference(*kk.unpack_reference(out))
+
+
+def checked_leg_reference(
+    geometry: StewartGeometry,
+    face_d,
+    face_d_dot,
+    face_d_ddot,
+    x_e,
+    x_e_dot,
+    x_e_ddot,
+    margin: float = 0.0,
+) -> tuple[LegReference, bool]:
+    """(:func:`leg_reference`, whether its platform pose passes
+    :func:`robot.reachability.check_pose` at ``margin``), both from one compiled call
+    (:func:`robot.kinematics_kernel.face_reference_measures`); the same numbers as the two
+    calls (tests/app/test_reference.py). Ask ``check_pose`` for the reasons of a refusal."""
+    out = kk.face_reference_measures(
+        kk.geometry_vector(geometry),
+        kk.as_kernel_array(face_d, _SHAPE6, "face_d"),
+        kk.as_kernel_array(face_d_dot, _SHAPE6, "face_d_dot"),
+        kk.as_kernel_array(face_d_ddot, _SHAPE6, "face_d_ddot"),
+        kk.as_kernel_array(x_e, _SHAPE6, "x_e"),
+        kk.as_kernel_array(x_e_dot, _SHAPE6, "x_e_dot"),
+        kk.as_kernel_array(x_e_ddot, _SHAPE6, "x_e_ddot"),
+    )
+    ref = LegReference(*kk.unpack_reference(out))
+    return ref, within_limits(geometry, out[kk.REF_SIZE :], margin)
 
 
 def leg_reference_numpy(

@@ -427,6 +427,18 @@ def leg_rates_accelerations(geo, p, R, v, w, a, w_dot):
     return rates, acc
 
 
+@njit(cache=True)
+def face_reference_measures(geo, face_d, face_d_dot, face_d_ddot, x_e, x_e_dot, x_e_ddot):
+    """(36 + 30,) :func:`face_reference`'s buffer followed by :func:`pose_measures` of its
+    platform pose (p, R): the reference and its reachability measures in one call."""
+    ref = face_reference(geo, face_d, face_d_dot, face_d_ddot, x_e, x_e_dot, x_e_ddot)
+    out = np.empty(REF_SIZE + MEAS_SIZE)
+    out[:REF_SIZE] = ref
+    R = ref[REF_R : REF_R + 9].reshape((3, 3))
+    out[REF_SIZE:] = pose_measures(geo, ref[REF_P : REF_P + 3], R)
+    return out
+
+
 def unpack_reference(out: np.ndarray) -> tuple[np.ndarray, ...]:
     """(p (3,), R (3, 3), face (6,), lengths, rates, accelerations (6,) each): views of a
     :func:`face_reference` buffer (layout ``REF_*``)."""

@@ -114,22 +114,16 @@ def check_pose(geometry: StewartGeometry, p, R, margin: float = 0.0) -> Reachabi
     (~5 us the kernel, mostly the SVD), ~3 us for the last pose again, against ~35 us for
     :func:`check_pose_numpy`, which it equals to round-off (benchmarks/reference.py).
     """
-    keep, usage_limit, angle_limits, min_ic, universal, spherical = _limits(geometry, margin)
+    keep, usage_limit, angle_limits, min_ic, _, _ = _limits(geometry, margin)
     p = np.asarray(p, dtype=float)
     R = np.asarray(R, dtype=float)
     if p.shape != (3,) or R.shape != (3, 3):
         raise RobotError(f"need p (3,) and R (3, 3), got {p.shape} and {R.shape}")
     m = _kernel_measures(kk.geometry_vector(geometry), p, R)
-    worst_usage, ortho, ic, finite, max_universal, max_spherical = m[_SCALARS].tolist()
-    if finite == 0.0:
+    if m[kk.MEAS_FINITE] == 0.0:
         return Reachability(False, ("non-finite pose",), _NAN6, _NAN6, _NAN6, _NAN6, 0.0)
-    ok = (
-        worst_usage <= usage_limit
-        and max_universal <= universal
-        and max_spherical <= spherical
-        and ic >= min_ic
-        and ortho <= _ORTHO_TOL
-    )
+    ok = within_limits(geometry, m, margin)
+    _, ortho, ic = m[_SCALARS][:3].tolist()
     lengths, usage = m[_LENGTHS], m[_USAGE]
     reasons: tuple[str, ...] = ()
     if not ok:
@@ -137,6 +131,22 @@ def check_pose(geometry: StewartGeometry, p, R, margin: float = 0.0) -> Reachabi
         args = (m[_ANGLES], ic, ortho, keep, usage_limit, angle_limits, min_ic)
         reasons = _reasons(c, lengths, usage, *args)
     return Reachability(ok, reasons, lengths, usage, m[_UNIVERSAL], m[_SPHERICAL], ic)
+
+
+def within_limits(geometry: StewartGeometry, measures: np.ndarray, margin: float = 0.0) -> bool:
+    """Whether packed measures (:func:`robot.kinematics_kernel.pose_measures`, (30,)) are
+    within every limit at ``margin``: the decision of :func:`check_pose`, for a caller that
+    has the measures already (False for a non-finite pose)."""
+    _, usage_limit, _, min_ic, universal, spherical = _limits(geometry, margin)
+    worst_usage, ortho, ic, finite, max_universal, max_spherical = measures[_SCALARS].tolist()
+    return (
+        finite != 0.0
+        and worst_usage <= usage_limit
+        and max_universal <= universal
+        and max_spherical <= spherical
+        and ic >= min_ic
+        and ortho <= _ORTHO_TOL
+    )
 
 
 # the packed measures (read-only) of the last pose checked, keyed by geometry vector, p, R

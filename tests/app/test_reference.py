@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from app.reference import leg_reference, leg_reference_numpy
+from app.reference import checked_leg_reference, leg_reference, leg_reference_numpy
 from robot.errors import RobotError
 from robot.geometry import StewartGeometry
 from robot.kinematics import inverse_kinematics, matrix_to_pose, pose_to_matrix
@@ -85,3 +85,27 @@ def test_wrong_shape_is_refused():
         leg_reference(G, face, z, z, np.zeros(5), z, z)
     with pytest.raises(RobotError, match="face_d"):
         leg_reference(G, face[:3], z, z, z, z, z)
+
+
+def test_checked_reference_is_the_reference_and_its_reachability(poses):
+    """checked_leg_reference gives leg_reference's arrays and check_pose's verdict bit for bit,
+    inside the workspace, pushed outside it (offsets up to 0.3 m and 0.5 rad), at two margins,
+    and for a non-finite offset."""
+    rng = np.random.default_rng(7)
+    verdicts = set()
+    for k, pose6 in enumerate(poses[:150]):
+        face_d = _face6(pose6)
+        face_d_dot, face_d_ddot, x_e, x_e_dot, x_e_ddot = _motion(rng)
+        if k % 3 == 1:  # far out: some of these leave the workspace
+            x_e = np.r_[rng.uniform(-0.3, 0.3, 3), rng.uniform(-0.5, 0.5, 3)]
+        if k == 2:
+            x_e = np.r_[np.nan, x_e[1:]]
+        margin = 0.05 if k % 2 else 0.0
+        args = (G, face_d, face_d_dot, face_d_ddot, x_e, x_e_dot, x_e_ddot)
+        ref, reachable = checked_leg_reference(*args, margin)
+        expected = leg_reference(*args)
+        for a, b in zip(ref, expected, strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert reachable is check_pose(G, expected.p, expected.R, margin=margin).reachable
+        verdicts.add(reachable)
+    assert verdicts == {True, False}
