@@ -38,6 +38,7 @@ there. Recovery is ``clear_estop`` (refused until the robot is at rest) or ``res
 
 from __future__ import annotations
 
+import math
 import threading
 from collections import deque
 from dataclasses import replace
@@ -59,7 +60,7 @@ from app.safety import (
     substep_violation,
 )
 from app.scenarios import Scenario, ScenarioError, make
-from app.substep_kernel import substep_forces
+from app.substep_kernel import substep_forces, substep_references
 from app.tuning import GAIN_RAMP_TICKS, blended_admittance, merged_admittance
 from app.world import DockingCell
 from control.admittance import AdmittanceController, AdmittanceParams
@@ -90,6 +91,15 @@ MOTION_BLEND_TIME = 0.2  # [s] a switch of motion controller blends the two leg 
 
 _ZERO6 = np.zeros(6)
 _ZERO6.setflags(write=False)
+
+
+def _largest(x: np.ndarray) -> float:
+    """max(x) of a small float array, NaN if it holds one (as numpy's max), in Python floats
+    (a numpy reduction costs ~0.7 us)."""
+    values = x.tolist()
+    return (
+        max(values) if math.isfinite(sum(values)) or not any(map(math.isnan, values)) else math.nan
+    )
 
 
 class _BatchConstants(NamedTuple):
@@ -139,7 +149,7 @@ class DockingLoop:
     ):
         self.config = config or LoopConfig()
         cfg = self.config
-        self._substep_times = (np.arange(cfg.n_sub) * cfg.plant_dt)[:, None]  # (n_sub, 1) [s]
+        self._substep_times = np.arange(cfg.n_sub) * cfg.plant_dt  # (n_sub,) [s]
         self._substep_half_squares = 0.5 * self._substep_times * self._substep_times  # [s^2]
         self.geometry = geometry or StewartGeometry()
         self.cell = DockingCell(geometry=self.geometry, misalignment=self.config.misalignment)
@@ -167,6 +177,9 @@ class DockingLoop:
         check_pose(self.geometry, warm.p, warm.R, margin=self.config.reference_margin)
         face = warm.face
         checked_leg_reference(self.geometry, face, _ZERO6, _ZERO6, _ZERO6, _ZERO6, _ZERO6)
+        rows = np.empty((2, self.config.n_sub, 6))
+        taus, half_squares = self._substep_times, self._substep_half_squares
+        substep_references(warm.lengths, warm.rates, warm.accelerations, taus, half_squares, rows)
         self.injector = WrenchInjector()
         self.gate_limits = GateLimits.for_geometry(self.geometry, self.config.safety)
         self._batch_constants = _BatchConstants.of(self)
@@ -177,6 +190,7 @@ class DockingLoop:
         self._half_stroke = 0.5 * self.geometry.stroke
         self.overrun_watchdog = OverrunWatchdog(self.config.safety.overrun_limit)
         self.last_command: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._batch_command = None  # (commanded, lengths, rates, phase) of a batched run
         self._commands: deque = deque()
         self._lock = threading.Lock()
         self.run_state = "paused"
@@ -245,6 +259,23 @@ class DockingLoop:
         self.record: TickRecord | None = None
         self._u = np.zeros(6)
         self._sliding = np.zeros(6)
+
+    @property
+    def last_command(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(leg forces [N], leg lengths [m], leg rates [m/s]) of the last command that passed
+        the output gate; in a batched run, that of the last substep taken so far (read from
+        the kernel's outputs, so a wrapper of the plant's steps sees each substep's)."""
+        batch = self._batch_command
+        if batch is not None:
+            commanded, lengths, rates, phase = batch
+            k = int(phase[2])
+            if k:
+                return commanded[0], lengths[k - 1], rates[k - 1]
+        return self._last_command
+
+    @last_command.setter
+    def last_command(self, command) -> None:
+        self._last_command = command
 
     @property
     def t(self) -> float:
@@ -514,7 +545,7 @@ class DockingLoop:
             sliding=self._sliding.copy(),
             inertia_estimate=np.asarray(self.arsmc.state.m_hat).copy(),
             contact_force_max=contact.max_contact_force if contact is not None else 0.0,
-            pin_lateral_max=float(contact.pin_lateral_force.max()) if contact is not None else 0.0,
+            pin_lateral_max=_largest(contact.pin_lateral_force) if contact is not None else 0.0,
             pin_depths=contact.insertion_depth if contact is not None else np.zeros(6),
             phase=self.phase.value,
         )
@@ -613,9 +644,10 @@ class DockingLoop:
         h = cfg.plant_dt
         p_fix, R_fix = self.fixed_face
         # the leg reference at each substep: l + l' tau + l'' tau^2 / 2, l' + l'' tau (rows)
-        taus = self._substep_times
-        lengths = ref.lengths + taus * ref.rates + self._substep_half_squares * ref.accelerations
-        rates = ref.rates + taus * ref.accelerations
+        rows = np.empty((2, cfg.n_sub, 6))
+        taus, half_squares = self._substep_times, self._substep_half_squares
+        substep_references(ref.lengths, ref.rates, ref.accelerations, taus, half_squares, rows)
+        lengths, rates = rows
         start, contact = 0, None
         if self._safe_hold is None and self._blend is None and self.motion == "arsmc":
             try:
@@ -665,6 +697,7 @@ class DockingLoop:
             dyn.gravity_forces, gains, injected, *self.plant.force_constants, *fc.contact,
             fc.thresholds, fc.seat_tolerance, m_hat, commanded, phase, out, engaged, scalars,
         )  # fmt: skip
+        self._batch_command = (commanded, lengths, rates, phase)
         try:
             taken = self.plant.run_steps(n, forces)
         except PlantDivergedError:
@@ -673,6 +706,7 @@ class DockingLoop:
             phase[0] = phase[1]
             raise
         finally:
+            self._batch_command = None
             self.phase = PHASES[int(phase[0])]
             passed = int(phase[2])
             if passed:

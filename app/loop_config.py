@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
@@ -51,8 +52,9 @@ class LoopConfig:
                 f"plant_dt {self.plant_dt} must divide control_dt {self.control_dt} exactly"
             )
 
-    @property
+    @cached_property
     def n_sub(self) -> int:
+        """Plant substeps per control tick."""
         return round(self.control_dt / self.plant_dt)
 
 

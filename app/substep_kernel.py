@@ -118,4 +118,24 @@ def substep_forces(
     return True
 
 
-__all__ = ["REFUSED_FORCES", "substep_forces"]
+@njit(cache=True, nogil=True)
+def substep_references(
+    lengths: np.ndarray,
+    rates: np.ndarray,
+    accelerations: np.ndarray,
+    taus: np.ndarray,
+    half_squares: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """The tick's leg reference (l, l', l'' (6,) each [m, m/s, m/s^2]) extrapolated to each
+    substep at ``taus`` (n,) [s] into ``out`` (2, n, 6): rows l + l' tau + l'' tau^2 / 2 and
+    l' + l'' tau, with ``half_squares`` = tau^2 / 2 [s^2]; the numpy expressions' operations
+    in their order (the same numbers)."""
+    for k in range(taus.shape[0]):
+        tau, half = taus[k], half_squares[k]
+        for j in range(6):
+            out[0, k, j] = lengths[j] + tau * rates[j] + half * accelerations[j]
+            out[1, k, j] = rates[j] + tau * accelerations[j]
+
+
+__all__ = ["REFUSED_FORCES", "substep_forces", "substep_references"]

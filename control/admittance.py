@@ -65,6 +65,8 @@ RELEASE_TIME = 0.5  # [s] ramp that brings a newly stiffened axis back to 0
 PAPER_TO_SI = np.array([1000.0] * 3 + [180.0 / math.pi] * 3)  # per-axis coefficient factor
 PAPER_TO_SI.flags.writeable = False
 
+_ONES6 = np.ones(6)
+_ONES6.flags.writeable = False
 _ORDERS = ("fractional", "integer")
 _DAMPINGS = ("variable", "fixed")
 _ALPHA_FORMS = ("paper", "normalised")
@@ -252,7 +254,7 @@ def _alpha(params: AdmittanceParams, Q: np.ndarray, qq: float) -> np.ndarray:
     if params.damping == "fixed":
         return np.zeros(6)
     if params.alpha_form == "paper":
-        return np.full(6, math.tanh(qq))
+        return _ONES6 * math.tanh(qq)  # the scalar on every axis (np.full costs ~1.5 us)
     return np.tanh((Q / params.force_scale) ** 2)
 
 

@@ -244,8 +244,8 @@ def sensing_step(
     r = np.asarray(r_world_sensor, dtype=float)
     if x.shape != (6,) or r.shape != (3, 3):
         raise ControlError(f"expected wrench (6,) and R (3, 3), got {x.shape} and {r.shape}")
-    # x @ x is non-finite iff some entry is (or |x| > 1e154, far beyond any saturation).
-    if not math.isfinite(x @ x):
+    # x . x is non-finite iff some entry is (or |x| > 1e154, far beyond any saturation).
+    if not math.isfinite(x.dot(x)):
         raise _bad_sample("non_finite", "non-finite sensor sample")
     stamp = float(stamp)
     if not math.isfinite(stamp):

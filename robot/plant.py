@@ -424,7 +424,7 @@ class StewartPlant:
             for k in range(n):
                 tau = np.zeros(nv)
                 legs, stops, wrench = spare
-                stops[:] = False
+                stops.fill(False)
                 if not forces(q, v, k, tau, legs, stops, wrench):
                     break
                 q_new, v_new, ddq = self._integrate(q, v, tau, count)

@@ -195,7 +195,8 @@ class SixAxisSensor:
     def _sample(self, true_wrench_in_sensor, time: float) -> SensorSample:
         """Turn a true wrench (6,) into a new sample at ``time`` [s] (bias, noise, saturation)."""
         wrench = np.asarray(true_wrench_in_sensor, dtype=float)
-        if wrench.shape != (6,) or not math.isfinite(wrench.sum()):  # NaN/inf: sum non-finite
+        # NaN/inf: the sum is non-finite (in Python floats: a numpy reduction costs ~0.7 us)
+        if wrench.shape != (6,) or not math.isfinite(sum(wrench.tolist())):
             raise RobotError(f"true wrench must be 6 finite numbers, got {wrench}")
         reading, saturated = np.empty(6), np.empty(6, dtype=bool)
         _reading(wrench, self._bias, self._std, self._rng.standard_normal(6), self._range,

@@ -269,3 +269,23 @@ def test_kernel_arrays_are_normalised_once():
     for bad in (np.zeros(5), np.zeros((6, 1)), 1.0):
         with pytest.raises(RobotError, match="x must have shape"):
             kk.as_kernel_array(bad, (6,), "x")
+
+
+def test_singular_value_ratio_matches_lapack():
+    """The Jacobi ratio sigma_min / sigma_max against np.linalg.svd (LAPACK): seeded 6 x 6
+    matrices with condition numbers from 1 to 1e8 (U diag(s) V^T), a rank-deficient one and
+    tall ones; relative agreement to round-off amplified by the conditioning."""
+    rng = np.random.default_rng(11)
+    for k in range(400):
+        m = 6 if k % 4 else 9
+        U, _ = np.linalg.qr(rng.standard_normal((m, 6)))
+        V, _ = np.linalg.qr(rng.standard_normal((6, 6)))
+        cond = 10.0 ** rng.uniform(0.0, 8.0)
+        s = np.sort(np.geomspace(1.0, 1.0 / cond, 6) * rng.uniform(0.5, 2.0, 6))[::-1]
+        A = (U * s) @ V.T * 10.0 ** rng.uniform(-3, 3)
+        ref = np.linalg.svd(A, compute_uv=False)
+        got = kk.singular_value_ratio(A.copy())
+        assert got == pytest.approx(ref[-1] / ref[0], rel=1e-15 * (ref[0] / ref[-1]) + 1e-14)
+    singular = rng.standard_normal((6, 6))
+    singular[:, 5] = singular[:, 0] - 2.0 * singular[:, 3]  # rank 5
+    assert kk.singular_value_ratio(singular.copy()) < 1e-14
