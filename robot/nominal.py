@@ -36,8 +36,6 @@ from robot.geometry import StewartGeometry
 from robot.kinematics import jacobian
 from robot.pin_model import ChainModel
 
-_I3 = np.eye(3)
-
 
 @dataclass(frozen=True)
 class LegDynamics:
@@ -61,11 +59,21 @@ def _pose_arrays(p, R) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _check_pose(p: np.ndarray, R: np.ndarray) -> None:
-    if not math.isfinite(float(p.sum() + R.sum())):
-        raise RobotError("pose must be finite")
-    if np.abs(R.T @ R - _I3).max() > 1e-6:
-        raise RobotError("R must be a rotation matrix")
+    """RobotError unless p is finite and R a proper rotation (|R^T R - I| <= 1e-6 entry by
+    entry, det > 0); in Python floats (numpy's reductions cost ~1 us each here)."""
     (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    if not math.isfinite(sum(p.tolist()) + a + b + c + d + e + f + g + h + i):
+        raise RobotError("pose must be finite")
+    gram = (  # R^T R - I: its six distinct entries
+        a * a + d * d + g * g - 1.0,
+        b * b + e * e + h * h - 1.0,
+        c * c + f * f + i * i - 1.0,
+        a * b + d * e + g * h,
+        a * c + d * f + g * i,
+        b * c + e * f + h * i,
+    )
+    if max(map(abs, gram)) > 1e-6:
+        raise RobotError("R must be a rotation matrix")
     if a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) <= 0.0:
         raise RobotError("R must be a proper rotation (det +1)")
 

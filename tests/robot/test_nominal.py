@@ -175,3 +175,29 @@ def test_cache_and_tolerance():
 def test_bad_poses_are_refused(p, R, nominal):
     with pytest.raises(RobotError):
         nominal.gravity_leg_forces(p, R)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    ["nan p", "inf R", "scaled R", "sheared R", "reflection"],
+)
+def test_a_bad_pose_is_refused_and_the_cache_kept(bad):
+    """A non-finite pose, a matrix that is not orthonormal (to 1e-6) or a reflection raise
+    RobotError; the terms cached from the last good pose are kept."""
+    model = NominalModel(GEOMETRY)
+    p, R = GEOMETRY.home_position.copy(), np.eye(3)
+    good = model.leg_dynamics(p, R)
+    if bad == "nan p":
+        p[1] = np.nan
+    elif bad == "inf R":
+        R[2, 0] = np.inf
+    elif bad == "scaled R":
+        R = R * (1.0 + 2e-6)
+    elif bad == "sheared R":
+        R[0, 1] = 2e-6
+    else:
+        R = np.diag([1.0, 1.0, -1.0])
+    with pytest.raises(RobotError):
+        model.leg_dynamics(p, R)
+    assert model.leg_dynamics(GEOMETRY.home_position, np.eye(3)) is good
+    model.leg_dynamics(GEOMETRY.home_position, np.eye(3) * (1.0 + 4e-7))  # within 1e-6: fine
