@@ -67,6 +67,7 @@ from control.admittance import AdmittanceController, AdmittanceParams
 from control.arsmc import ArsmcController, ArsmcParams, kernel_gains
 from control.errors import ControlError, SensorDataError
 from control.inverse_dynamics import InverseDynamicsParams, inverse_dynamics_step
+from control.sensed_admittance import sense_and_admit, sensed_admittance_step
 from control.sensing import SensingParams, SensingPipeline, sensing_model, sensing_step
 from control.sensing import initial_state as sensing_initial_state
 from robot.contact import ContactModel
@@ -505,16 +506,22 @@ class DockingLoop:
         self._scheduled(t)
         sample = self.sensor.read(plant)
         R_ws = plant.platform_pose()[1]  # the sensor axes are the platform's
-        sensed = None
+        sensed = adm = None
+        # sensing and FVDAC in one compiled call where it applies (control/sensed_admittance)
+        fuse = self._adm_ramp is None and self.hold_pose is None and not self.sensing.taring
         try:
-            sensed = self.sensing.step(sample.wrench_in_sensor, sample.seq, R_ws)
+            if fuse:
+                sensed, adm = sense_and_admit(
+                    self.sensing, self.admittance, sample.wrench_in_sensor, sample.seq, R_ws
+                )
+            else:
+                sensed = self.sensing.step(sample.wrench_in_sensor, sample.seq, R_ws)
         except SensorDataError as exc:
             self._fault(f"sensor_{exc.reason}")
         self._ramp_admittance()
-        if sensed is not None and self.hold_pose is None and not self.sensing.taring:
-            adm = self.admittance.step(sensed.q_i)
-        else:
-            adm = None
+        if adm is None and sensed is not None and self.hold_pose is None:
+            if not self.sensing.taring:
+                adm = self.admittance.step(sensed.q_i)
         plan = self.scenario.plan.sample(t - self._t0)
         ref = self._reference(plan, adm)
         dyn = self.nominal.leg_dynamics(ref.p, ref.R)
@@ -614,7 +621,13 @@ class DockingLoop:
             _, state = sensing_step(model, state, sample, stamp, R_ws)
         for damping in ("variable", "fixed"):  # K_D a fresh array, or the read-only K_Dc
             params = replace(self.admittance_params, damping=damping)
-            AdmittanceController(params, h=self.config.control_dt).step(np.zeros(6))
+            ctl = AdmittanceController(params, h=self.config.control_dt)
+            ctl.step(np.zeros(6))
+            sample = np.array([1.0, 2.0, 3.0, 0.1, 0.2, 0.3]) + 2.0
+            sample.setflags(write=False)
+            sensed_admittance_step(
+                model, state, sample, 2.0, R_ws, params, ctl.state, self.config.control_dt
+            )  # the compiled call with the filter running
         dyn = self.nominal.leg_dynamics(warm.p, warm.R)
         ArsmcController(self.arsmc.params).step(
             warm.lengths, warm.rates, warm.lengths, warm.rates, warm.accelerations,

@@ -377,6 +377,21 @@ class AdmittanceController:
         self._state, out = admittance_step(self._params, self._state, wrench, self._h)
         return out
 
+    @property
+    def pending(self) -> AdmittanceParams | None:
+        """Parameters queued by :meth:`retune` for the next step (None: none)."""
+        return self._pending
+
+    def commit(self, state: AdmittanceState) -> None:
+        """Continue from ``state``: what :func:`admittance_step` made from :attr:`state` under
+        :attr:`params` (a caller that runs the step itself, control/sensed_admittance.py;
+        only with no parameters pending)."""
+        if self._pending is not None:
+            raise ParameterError("parameters are pending: step() applies them first")
+        if not isinstance(state, AdmittanceState):
+            raise ParameterError("state must be an AdmittanceState")
+        self._state = state
+
     def retune(self, new_params: AdmittanceParams) -> None:
         """Queue new parameters, applied bumplessly at the start of the next step()."""
         if not isinstance(new_params, AdmittanceParams):

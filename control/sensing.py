@@ -214,6 +214,39 @@ def retune(model: SensingModel, state: SensingState, params: SensingParams):
     return new, state
 
 
+def checked_sample(
+    model: SensingModel,
+    state: SensingState,
+    wrench_in_sensor,
+    stamp,
+    r_world_sensor,
+    now: float | None = None,
+) -> tuple[np.ndarray, np.ndarray, float, bytes, int]:
+    """The checks :func:`sensing_step` makes on a sample before its stages: (x (6,), R (3, 3)
+    float arrays, stamp [s], the sample's bytes, bit-identical samples in a row), or
+    SensorDataError (non-finite, stale, frozen) / ControlError (shapes)."""
+    x = np.asarray(wrench_in_sensor, dtype=float)
+    r = np.asarray(r_world_sensor, dtype=float)
+    if x.shape != (6,) or r.shape != (3, 3):
+        raise ControlError(f"expected wrench (6,) and R (3, 3), got {x.shape} and {r.shape}")
+    # x . x is non-finite iff some entry is (or |x| > 1e154, far beyond any saturation).
+    if not math.isfinite(x.dot(x)):
+        raise _bad_sample("non_finite", "non-finite sensor sample")
+    stamp = float(stamp)
+    if not math.isfinite(stamp):
+        raise _bad_sample("non_finite", "non-finite sample stamp")
+    if stamp <= state.last_stamp:
+        raise _bad_sample("stale", f"stamp {stamp} does not advance on {state.last_stamp}")
+    p = model.params
+    if now is not None and now - stamp > p.max_age_s:
+        raise _bad_sample("stale", f"sample is {now - stamp} s old (> {p.max_age_s} s)")
+    raw_bytes = x.tobytes()
+    repeats = state.repeats + 1 if raw_bytes == state.last_bytes else 1
+    if p.frozen_ticks and repeats >= p.frozen_ticks:
+        raise _bad_sample("frozen", f"{repeats} bit-identical samples in a row")
+    return x, r, stamp, raw_bytes, repeats
+
+
 def sensing_step(
     model: SensingModel,
     state: SensingState,
@@ -240,25 +273,10 @@ def sensing_step(
         SensorDataError: non-finite, stale, frozen or saturated sample (state unchanged).
         ControlError: wrong shapes.
     """
-    x = np.asarray(wrench_in_sensor, dtype=float)
-    r = np.asarray(r_world_sensor, dtype=float)
-    if x.shape != (6,) or r.shape != (3, 3):
-        raise ControlError(f"expected wrench (6,) and R (3, 3), got {x.shape} and {r.shape}")
-    # x . x is non-finite iff some entry is (or |x| > 1e154, far beyond any saturation).
-    if not math.isfinite(x.dot(x)):
-        raise _bad_sample("non_finite", "non-finite sensor sample")
-    stamp = float(stamp)
-    if not math.isfinite(stamp):
-        raise _bad_sample("non_finite", "non-finite sample stamp")
-    if stamp <= state.last_stamp:
-        raise _bad_sample("stale", f"stamp {stamp} does not advance on {state.last_stamp}")
+    x, r, stamp, raw_bytes, repeats = checked_sample(
+        model, state, wrench_in_sensor, stamp, r_world_sensor, now
+    )
     p = model.params
-    if now is not None and now - stamp > p.max_age_s:
-        raise _bad_sample("stale", f"sample is {now - stamp} s old (> {p.max_age_s} s)")
-    raw_bytes = x.tobytes()
-    repeats = state.repeats + 1 if raw_bytes == state.last_bytes else 1
-    if p.frozen_ticks and repeats >= p.frozen_ticks:
-        raise _bad_sample("frozen", f"{repeats} bit-identical samples in a row")
     ss = model.ss
     tared, gravity, comp, y, q_i = np.empty((5, 6))  # views of one buffer
     z = np.empty((ss.a.shape[0], 6))  # the filter state after this sample

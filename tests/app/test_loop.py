@@ -136,3 +136,36 @@ def test_headless_runs_with_the_same_inputs_are_identical():
         return np.array([np.r_[r.face_actual, r.leg_forces, r.x_e] for r in _run(loop, 300)])
 
     assert np.array_equal(run(), run())
+
+
+def test_fused_sensing_and_admittance_leave_the_loop_as_the_two_calls(monkeypatch):
+    """The loop's compiled sensing + FVDAC call (control/sensed_admittance.py) against the
+    two calls it replaces, over the tare, the approach, a gain change ramped in and the first
+    contacts: every tick record, the plant state and both controller states equal to the bit."""
+    import app.loop as loop_module
+
+    def run():
+        loop = DockingLoop(LoopConfig(scenario="docking"))
+        loop.submit(Command.make("run"))
+        records = []
+        for k in range(1300):
+            if k == 400:
+                loop.submit(Command.make("admittance", beta=1.3, K_Dc=(6, 6, 6, 12, 12, 12)))
+            loop.tick()
+            records.append(loop.record)
+        return records, loop
+
+    fused, fused_loop = run()
+    monkeypatch.setattr(loop_module, "sense_and_admit", lambda p, c, *a: (p.step(*a), None))
+    plain, plain_loop = run()
+    assert fused_loop.phase.value != "approach"  # the run reached the pins
+    for a, b in zip(fused, plain, strict=True):
+        for name, x, y in zip(a._fields, a, b, strict=True):
+            np.testing.assert_array_equal(x, y, err_msg=f"t = {a.t}: {name}")
+    for x, y in zip(fused_loop.plant.snapshot(), plain_loop.plant.snapshot(), strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert fused_loop.admittance.params.beta == plain_loop.admittance.params.beta == 1.3
+    for x, y in zip(fused_loop.admittance.state.law, plain_loop.admittance.state.law, strict=True):
+        np.testing.assert_array_equal(x, y)
+    for x, y in zip(fused_loop.sensing.state, plain_loop.sensing.state, strict=True):
+        assert x == y if not isinstance(x, np.ndarray) else np.array_equal(x, y)
