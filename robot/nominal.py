@@ -16,10 +16,10 @@ and no friction (what both controllers are told, DESIGN.md section 5):
   computed exactly as ``-Lambda ldd0 - S^T g`` with ldd0 the leg accelerations of the
   constrained model under zero leg force.
 
-Cost (this shared 2-core machine): gravity + inertia together ~40 us per new pose (the
-compiled IK configuration, one ``constraintDynamics`` pass at rest that fills M, g and the
-loops' Jacobian, the compiled 18 x 18 solve for S and its products); a repeated call at the
-same pose hits a one-entry cache (exact match, or within ``cache_tolerance`` [m, and
+Cost (this shared 2-core machine): gravity + inertia together ~29 us per new pose (the
+compiled IK configuration; Pinocchio's joint Jacobians, ``crba`` and gravity; the loops'
+Jacobian; the compiled 18 x 18 solve for S and its products); a repeated call at the same
+pose hits a one-entry cache (exact match, or within ``cache_tolerance`` [m, and
 rotation-matrix entries] if set), ~2 us; ``bias_leg_forces`` ~85 us.
 """
 
@@ -101,6 +101,7 @@ class NominalModel:
         self._chain = ChainModel(geometry, gravity=gravity)
         self._zero_v = np.zeros(self._chain.model.nv)
         self._prox = pin.ProximalSettings(1e-12, 0.0, 1)
+        self._constraints = tuple(zip(self._chain.cms, self._chain.cds, strict=True))
         self._key: list[float] | None = None  # p and R of the cached pose
         self._cached: tuple[np.ndarray, np.ndarray, LegDynamics] | None = None
 
@@ -148,13 +149,16 @@ class NominalModel:
         _check_pose(p, R)
         c = self._chain
         q = c.configuration(p, R)
-        # one constraint-dynamics pass at rest fills M, g (= nle at v = 0) and the loops'
-        # Jacobian (cheaper than crba + gravity + computeJointJacobians + calc)
-        pin.constraintDynamics(
-            c.model, c.data, q, self._zero_v, self._zero_v, c.cms, c.cds, self._prox
-        )
-        jc = pin.getConstraintsJacobian(c.model, c.data, c.cms, c.cds)
-        S, inertia, gravity = c.leg_space_terms(jc, c.data.M, c.data.nle)  # compiled
+        # the joints' Jacobians, M (upper triangle), g and the loops' Jacobian: ~7 us, against
+        # ~13 us for one constraint-dynamics pass at rest, whose KKT factorisation is not used
+        model, data = c.model, c.data
+        pin.computeJointJacobians(model, data, q)
+        pin.crba(model, data, q)
+        g = pin.computeGeneralizedGravity(model, data, q)
+        for constraint, constraint_data in self._constraints:
+            constraint.calc(model, data, constraint_data)
+        jc = pin.getConstraintsJacobian(model, data, c.cms, c.cds)
+        S, inertia, gravity = c.leg_space_terms(jc, data.M, g)  # compiled
         dyn = LegDynamics(inertia=inertia, gravity_forces=gravity)
         dyn.inertia.flags.writeable = False
         dyn.gravity_forces.flags.writeable = False

@@ -412,8 +412,9 @@ def leg_space_terms(
 ) -> None:
     """The leg-space basis S (nv, 6) of the loops' Jacobian ``jc`` (rows: loop constraints;
     the prismatic rows of S the identity, the passive ones solving Jc S = 0), then
-    ``inertia`` = S^T M S (6, 6) and ``gravity`` = S^T nle (6,). numpy's LinAlgError if the
-    passive joints are undetermined (singular configuration)."""
+    ``inertia`` = S^T M S (6, 6) and ``gravity`` = S^T nle (6,), with M read from its upper
+    triangle only (what ``pin.crba`` fills). numpy's LinAlgError if the passive joints are
+    undetermined (singular configuration)."""
     n_p, n_l = passive_v.shape[0], prismatic_v.shape[0]
     A = np.empty((jc.shape[0], n_p))
     B = np.empty((jc.shape[0], n_l))
@@ -428,9 +429,22 @@ def leg_space_terms(
         S[prismatic_v[c], c] = 1.0
         for r in range(n_p):
             S[passive_v[r], c] = X[r, c]
-    MS = M @ S
-    inertia[:] = S.T @ MS
-    gravity[:] = S.T @ nle
+    nv = M.shape[0]
+    full = np.empty((nv, nv))  # M from its upper triangle
+    for r in range(nv):
+        for k in range(r, nv):
+            full[r, k] = full[k, r] = M[r, k]
+    MS = full @ S
+    for a in range(n_l):
+        for c in range(n_l):
+            acc = 0.0
+            for k in range(nv):
+                acc += S[k, a] * MS[k, c]
+            inertia[a, c] = acc
+        acc = 0.0
+        for k in range(nv):
+            acc += S[k, a] * nle[k]
+        gravity[a] = acc
 
 
 __all__ = [
