@@ -3,6 +3,12 @@
 Rules (DESIGN.md sections 3 and 6):
 
 - Callbacks only validate and submit; the runtime applies commands at a tick boundary.
+- Every callback, and every write of the runtime's values into the widgets (:meth:`sync_soon`),
+  runs on viser's event loop, where viser stores a client's value and then awaits the callback
+  with no other task in between. Plain ``def`` callbacks would run later on viser's thread
+  pool, in any order, reading ``handle.value`` when they get to it: a sync writing the widget
+  meanwhile made viser drop the client's next value as unchanged, and the older value won
+  (a checkbox sent False then True ended False). On the loop the client's last value wins.
 - Setting ``handle.value`` from Python fires ``on_update`` with ``client_id`` None: such
   events are ignored, so reverting a widget or showing the runtime's value never loops.
 - A refused value (see :mod:`app.console.specs`) is reported to the client that sent it,
@@ -102,7 +108,7 @@ class ControlPanel:
         handle = self.server.gui.add_button(label, **kw)
         self.buttons[name] = handle
 
-        def on_click(event) -> None:
+        async def on_click(event) -> None:  # on viser's event loop, in arrival order
             self.press(name, event.client_id, command)
 
         handle.on_click(on_click)
@@ -110,7 +116,7 @@ class ControlPanel:
     def _bind(self, name: str, handle) -> None:
         self.widgets[name] = handle
 
-        def on_update(event) -> None:
+        async def on_update(event) -> None:  # right after viser stored this client's value
             self.receive(name, event.target.value, event.client_id)
 
         handle.on_update(on_update)
@@ -343,8 +349,17 @@ class ControlPanel:
         self._refused.pop(name, None)
         self._show(name)
 
+    def sync_soon(self, snapshot) -> None:
+        """:meth:`sync` on viser's event loop (thread-safe; what the console's frame thread
+        calls): there it never runs between viser storing a client's value and the callback
+        that reads it. Nothing once the server's loop is closed."""
+        loop = self.server.get_event_loop()
+        if not loop.is_closed():
+            loop.call_soon_threadsafe(self.sync, snapshot)
+
     def sync(self, snapshot) -> None:
-        """Show the runtime's parameter values from ``snapshot`` in every widget."""
+        """Show the runtime's parameter values from ``snapshot`` in every widget (call it on
+        viser's event loop, see :meth:`sync_soon`, or where no client is connected)."""
         runtime = params_view(snapshot)
         now = self._clock()
         with self._lock:

@@ -105,7 +105,11 @@ class Console:
         gui.configure_theme(control_width="large")
         self.status = StatusLine(gui)
         take = gui.add_button("Take control", hint="steer from this browser; the others watch")
-        take.on_click(lambda event: self.take_control(event.client_id))
+
+        async def on_take(event) -> None:  # on viser's event loop: before the next message
+            self.take_control(event.client_id)
+
+        take.on_click(on_take)
         tabs = gui.add_tab_group()
         self.panel = ControlPanel(
             server,
@@ -232,7 +236,7 @@ class Console:
             self.plots.refresh()
             self.scene.flush_paths()
         if self._frame % self._every_sync == 0:
-            self.panel.sync(snap)
+            self.panel.sync_soon(snap)  # on viser's event loop (app/console/panels.py)
             self.status.update(
                 snap,
                 self.panel.last_refusal,
