@@ -6,8 +6,11 @@ Per tick (sim time exact: ``control_dt`` per tick, ``n_sub`` plant substeps of `
 2. sample the six-axis sensor (robot/sensor.py) and run the sensing pipeline (control/sensing):
    tare, gravity compensation, Butterworth, wrench moved to the end face, world axes -> Q_i;
 3. FVDAC (control/admittance) turns Q_i into the compliant offset x_e (masked axes stiff);
+   in the common case (no tare, no gain ramp, no hold) stages 2 and 3 are one compiled call
+   (control/sensed_admittance.py) with the same numbers as the two;
 4. the planned face trajectory (+) x_e -> platform reference -> leg references (app/reference);
-   the reference pose is gated by the reachability check (robot/reachability);
+   the reference pose is gated by the reachability check (robot/reachability), computed in
+   the same compiled call as the reference (app.reference.checked_leg_reference);
 5. the nominal model (robot/nominal) gives the gravity load per leg and the leg-space inertia at
    the reference pose, the same for both motion controllers; it is re-evaluated when the pose
    has moved by more than 0.1 mm (or 1e-4 in a rotation entry, 0.006 deg) since the last
