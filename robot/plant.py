@@ -420,9 +420,10 @@ class StewartPlant:
         # the buffers a state keeps (legs, stops, wrench): two sets in turn, so that an attempt
         # the caller refuses never writes into those of the last step taken
         spare = np.empty((3, 6)), np.zeros(6, dtype=bool), np.empty(6)
+        tau = np.empty(nv)  # read by constraintDynamics only: one buffer, zeroed per step
         try:
             for k in range(n):
-                tau = np.zeros(nv)
+                tau.fill(0.0)
                 legs, stops, wrench = spare
                 stops.fill(False)
                 if not forces(q, v, k, tau, legs, stops, wrench):
