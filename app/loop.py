@@ -73,6 +73,7 @@ from control.inverse_dynamics import InverseDynamicsParams, inverse_dynamics_ste
 from control.sensed_admittance import sense_and_admit, sensed_admittance_step
 from control.sensing import SensingParams, SensingPipeline, sensing_model, sensing_step
 from control.sensing import initial_state as sensing_initial_state
+from control.trajectory import QuinticTrajectory
 from robot.contact import ContactModel
 from robot.docking_state import (
     PHASE_CODE,
@@ -631,6 +632,7 @@ class DockingLoop:
             sensed_admittance_step(
                 model, state, sample, 2.0, R_ws, params, ctl.state, self.config.control_dt
             )  # the compiled call with the filter running
+        QuinticTrajectory(np.zeros((2, 6)), np.ones(1)).sample(0.5)  # a planned segment's rows
         dyn = self.nominal.leg_dynamics(warm.p, warm.R)
         ArsmcController(self.arsmc.params).step(
             warm.lengths, warm.rates, warm.lengths, warm.rates, warm.accelerations,

@@ -47,18 +47,19 @@ _ONES6.flags.writeable = False
 
 
 @njit(cache=True, nogil=True)
-def _kernel(x, bias, saturation, gravity_map, g_world, r, compensate, z_in, c, d, a, b,
-            face_map, tared, gravity, comp, y, z_out, q_i,
-            variable, K_Dc, mask, alpha, K_D, force,
-            z, hist, w_hist, m_col, k_lin, c_lin, ones, stiffness, inv_hs, decay_tick, feed,
-            advance, z_new, acc_new, hist_new):  # fmt: skip
+def _kernel(saturation, gravity_map, g_world, compensate, c, d, a, b, face_map,
+            variable, K_Dc, mask, w_hist, m_col, k_lin, c_lin, ones, stiffness, inv_hs,
+            decay_tick, feed, advance,
+            x, bias, r, z_in, z, hist,
+            tared, gravity, comp, y, z_out, q_i, alpha, K_D, force,
+            z_new, acc_new, hist_new):  # fmt: skip
     """Sensing stages 1-4 into tared ... q_i and z_out (control.sensing._pipeline, the filter
     running), then, if they passed, the admittance step on Q = q_i: alpha (6,) = tanh(Q^T Q)
     when ``variable`` (else 0), K_D = (1 - alpha) K_Dc (else K_Dc), force = Q * mask (1 on
     compliant axes, 0 on stiff ones) and the fractional step (control.fractional._step_kernel)
-    into z_new, acc_new, hist_new. Returns _OK, control.sensing's status or
-    _WRENCH_TOO_LARGE when Q^T Q is not finite (then the admittance outputs are not
-    written)."""
+    into z_new, acc_new, hist_new. The constants (model and plan) come first, then the
+    tick's inputs and outputs. Returns _OK, control.sensing's status or _WRENCH_TOO_LARGE
+    when Q^T Q is not finite (then the admittance outputs are not written)."""
     status = _pipeline(x, bias, saturation, gravity_map, g_world, r, compensate, z_in, False,
                        c, d, a, b, face_map, tared, gravity, comp, y, z_out, q_i)  # fmt: skip
     if status != _OK:
@@ -75,6 +76,28 @@ def _kernel(x, bias, saturation, gravity_map, g_world, r, compensate, z_in, c, d
     _step_kernel(z, hist, K_D, force, w_hist, m_col, k_lin, c_lin, ones, stiffness, inv_hs,
                  decay_tick, feed, advance, z_new, acc_new, hist_new)  # fmt: skip
     return _OK
+
+
+# (model, params, h, the kernel's constant arguments, plan) of the last call: replaced whole
+_LAST: tuple = (None, None, None, (), None)
+
+
+def _constants(model: SensingModel, params: AdmittanceParams, h: float):
+    """(the kernel's constant arguments, the fractional plan) for model, params and h."""
+    global _LAST
+    last = _LAST
+    if last[0] is model and last[1] is params and last[2] == h:
+        return last[3], last[4]
+    ss, plan, mask = model.ss, _plan(params, float(h)), _mask(params)
+    consts = (
+        model.saturation_limits, model.gravity_map, model.g_world,
+        bool(model.params.gravity_compensation), ss.c, ss.d, ss.a, ss.b, model.face_map,
+        params.damping == "variable", params.K_Dc, _ONES6 if mask is None else mask,
+        plan.w_hist, plan.m_col, plan.k_lin, plan.c_lin, plan.ones, plan.stiffness,
+        plan.inv_hs, plan.decay_tick, plan.feed, plan.advance,
+    )  # fmt: skip
+    _LAST = (model, params, h, consts, plan)
+    return consts, plan
 
 
 def fusable(params: AdmittanceParams, s_state: SensingState, a_state: AdmittanceState) -> bool:
@@ -94,25 +117,19 @@ def _fused_step(model, s_state, wrench_in_sensor, stamp, r_world_sensor, params,
     SensorDataError / ControlError from the sample's checks, states unchanged."""
     if not fusable(params, s_state, a_state):
         return None
-    plan, law = _plan(params, float(h)), a_state.law
+    consts, plan = _constants(model, params, h)
+    law = a_state.law
     if law.hist.shape != (2, 6, plan.n_nodes):
         return None  # admittance_step refuses it
     x, r, stamp, raw_bytes, repeats = checked_sample(
         model, s_state, wrench_in_sensor, stamp, r_world_sensor
     )
-    ss = model.ss
     tared, gravity, comp, y, q_i, alpha, K_D, force = np.empty((8, 6))  # views of one buffer
-    z_filter = np.empty((ss.a.shape[0], 6))
+    z_filter = np.empty_like(s_state.z)
     z, acc, hist = np.empty_like(law.z), np.empty(plan.n_axes), np.empty_like(law.hist)
-    mask = _mask(params)
-    variable = params.damping == "variable"
     status = _kernel(
-        x, s_state.bias, model.saturation_limits, model.gravity_map, model.g_world, r,
-        bool(model.params.gravity_compensation), s_state.z, ss.c, ss.d, ss.a, ss.b,
-        model.face_map, tared, gravity, comp, y, z_filter, q_i,
-        variable, params.K_Dc, _ONES6 if mask is None else mask, alpha, K_D, force,
-        law.z, law.hist, plan.w_hist, plan.m_col, plan.k_lin, plan.c_lin, plan.ones,
-        plan.stiffness, plan.inv_hs, plan.decay_tick, plan.feed, plan.advance, z, acc, hist,
+        *consts, x, s_state.bias, r, s_state.z, law.z, law.hist, tared, gravity, comp, y,
+        z_filter, q_i, alpha, K_D, force, z, acc, hist,
     )  # fmt: skip
     if status != _OK:
         return None
@@ -121,7 +138,7 @@ def _fused_step(model, s_state, wrench_in_sensor, stamp, r_world_sensor, params,
     s_new = SensingState(s_state.bias, z_filter, y, stamp, raw_bytes, repeats, 0,
                          s_state.tare_n, s_state.tare_sum)  # fmt: skip
     law_new = FractionalState(z, acc, hist, law.steps + 1)
-    if not variable:  # as admittance_step: zeros and the parameters' own K_Dc
+    if params.damping == "fixed":  # as admittance_step: zeros and the parameters' own K_Dc
         alpha, K_D = np.zeros(6), params.K_Dc
     a_out = AdmittanceOutput(z[0], z[1], acc, alpha, K_D)
     return SensingOutput(tared, comp, y, q_i), s_new, a_out, AdmittanceState(law_new, None)

@@ -17,8 +17,20 @@ import bisect
 import math
 
 import numpy as np
+from numba import njit
 
 from control.errors import ControlError, ParameterError
+
+
+@njit(cache=True, nogil=True)
+def _segment_rows(waypoints, deltas, i, h, h1, h2, out):
+    """out (3, 6) = waypoints[i] + h deltas[i], h1 deltas[i], h2 deltas[i]: numpy's
+    elementwise operations on segment i (the same numbers)."""
+    for j in range(waypoints.shape[1]):
+        dp = deltas[i, j]
+        out[0, j] = waypoints[i, j] + h * dp
+        out[1, j] = h1 * dp
+        out[2, j] = h2 * dp
 
 
 class QuinticTrajectory:
@@ -61,5 +73,6 @@ class QuinticTrajectory:
         h = t3 * (10.0 - 15.0 * tau + 6.0 * t2)
         h1 = 30.0 * t2 * (1.0 - 2.0 * tau + t2) / big_t
         h2 = 60.0 * tau * (1.0 - 3.0 * tau + 2.0 * t2) / (big_t * big_t)
-        dp = self._deltas[i]
-        return self.waypoints[i] + h * dp, h1 * dp, h2 * dp
+        out = np.empty((3, 6))  # rows: p_i + h dp, h' dp, h'' dp (one compiled call)
+        _segment_rows(self.waypoints, self._deltas, i, h, h1, h2, out)
+        return out[0], out[1], out[2]
