@@ -307,33 +307,38 @@ def face_reference(geo, face_d, face_d_dot, face_d_ddot, x_e, x_e_dot, x_e_ddot)
 @njit(cache=True)
 def _scaled_inverse_condition(n, rxn, char_length, A):
     """sigma_min / sigma_max of [n L, r x n] (6, 6) (filled into A); 0 for a zero matrix,
-    NaN if it is not finite (LAPACK would refuse it)."""
-    biggest = 0.0
+    NaN if it is not finite (both from singular_value_ratio)."""
     for i in range(6):
         for k in range(3):
             A[i, k] = n[i, k] * char_length
             A[i, 3 + k] = rxn[i, k]
-    for i in range(6):
-        for k in range(6):
-            x = abs(A[i, k])
-            if not math.isfinite(x):
-                return math.nan
-            biggest = max(biggest, x)
-    if biggest == 0.0:
-        return 0.0
     return singular_value_ratio(A)
 
 
 @njit(cache=True)
 def singular_value_ratio(A):
-    """sigma_min / sigma_max of a finite, non-zero A (m, n), m >= n, by one-sided Jacobi
-    (Hestenes) rotations of its columns, in place (A is overwritten): plane rotations make
-    every pair of columns orthogonal to round-off, then the singular values are the column
-    norms. Relative accuracy at least that of LAPACK's dgesdd (tested against
+    """sigma_min / sigma_max of A (m, n), m >= n, by one-sided Jacobi (Hestenes) rotations of
+    its columns, in place (A is overwritten, first scaled by a power of two so that no sum of
+    squares overflows or underflows): plane rotations make every pair of columns orthogonal
+    to round-off, then the singular values are the column norms; 0 for a zero matrix, NaN
+    for a non-finite one. Relative accuracy at least that of LAPACK's dgesdd (tested against
     ``np.linalg.svd``); ~2 us for 6 x 6 against ~4 us for numba's LAPACK call, which also
     allocates its workspace on every call."""
     m, n = A.shape
-    for _ in range(60):  # a 6 x 6 converges in 5 to 8 sweeps
+    biggest = 0.0
+    for i in range(m):
+        for j in range(n):
+            x = abs(A[i, j])
+            if not math.isfinite(x):
+                return math.nan
+            biggest = max(biggest, x)
+    if biggest == 0.0:
+        return 0.0
+    scale = math.ldexp(1.0, -math.frexp(biggest)[1])  # a power of two: exact, entries <= 1
+    for i in range(m):
+        for j in range(n):
+            A[i, j] *= scale
+    for _ in range(60):  # a 6 x 6 converges in 5 to 9 sweeps
         rotated = False
         for i in range(n - 1):
             for j in range(i + 1, n):
@@ -342,7 +347,7 @@ def singular_value_ratio(A):
                     a += A[k, i] * A[k, i]
                     b += A[k, j] * A[k, j]
                     c += A[k, i] * A[k, j]
-                if abs(c) <= 1e-15 * math.sqrt(a * b):  # orthogonal to round-off (or c = 0)
+                if abs(c) <= 1e-15 * (math.sqrt(a) * math.sqrt(b)):  # orthogonal to round-off
                     continue
                 rotated = True
                 zeta = (b - a) / (2.0 * c)
@@ -366,7 +371,7 @@ def singular_value_ratio(A):
         s = math.sqrt(s)
         smax = max(smax, s)
         smin = min(smin, s)
-    return smin / smax
+    return smin / smax  # smax > 0: the scaled A has an entry in [0.5, 1]
 
 
 @njit(cache=True)

@@ -289,3 +289,19 @@ def test_singular_value_ratio_matches_lapack():
     singular = rng.standard_normal((6, 6))
     singular[:, 5] = singular[:, 0] - 2.0 * singular[:, 3]  # rank 5
     assert kk.singular_value_ratio(singular.copy()) < 1e-14
+
+
+def test_singular_value_ratio_at_any_scale():
+    """The ratio is scale-free: the same to round-off from 1e-170 to 1e300 times a matrix (no
+    sum of squares overflows or underflows); 0 for a zero matrix, NaN for a non-finite one."""
+    rng = np.random.default_rng(12)
+    A = rng.standard_normal((6, 6))
+    ref = np.linalg.svd(A, compute_uv=False)
+    for scale in (1e-170, 1e-77, 1.0, 1e77, 1e150, 1e300):
+        assert kk.singular_value_ratio(A * scale) == pytest.approx(ref[-1] / ref[0], rel=1e-13)
+    assert kk.singular_value_ratio(np.zeros((6, 6))) == 0.0
+    bad = A.copy()
+    bad[2, 3] = np.nan
+    assert math.isnan(kk.singular_value_ratio(bad))
+    bad[2, 3] = np.inf
+    assert math.isnan(kk.singular_value_ratio(bad))
