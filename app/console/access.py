@@ -207,6 +207,20 @@ def _restore(server, client, message) -> None:
     )
 
 
+def _not_a_bool_for_a_checkbox(server, message) -> bool:
+    """A checkbox update whose value is not a bool: viser would cast it (None or [] to False,
+    a string or [1, 2] to True) before any callback could see what was sent, so it is refused
+    here, before viser stores it."""
+    from viser import _messages
+
+    if not isinstance(message, _messages.GuiUpdateMessage) or "value" not in message.updates:
+        return False
+    handle = server.gui._gui_input_handle_from_uuid.get(message.uuid)
+    if handle is None or handle._impl.is_button or type(handle._impl.value) is not bool:
+        return False
+    return type(message.updates["value"]) is not bool
+
+
 def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuard:
     """Enforce ``gate`` and refuse share URLs inside ``server`` (a viser.ViserServer)."""
     from viser import _messages
@@ -247,6 +261,10 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
                 guard.watcher_dropped += 1
                 _restore(server, clients[client_id], message)
                 return
+        if _not_a_bool_for_a_checkbox(server, message):
+            guard.malformed += 1
+            _restore(server, clients[client_id], message)  # its box shows the shared value
+            return
         try:
             await inner_handle(client_id, message)
         except Exception:  # viser's own handlers assert/cast crafted values: drop them

@@ -174,7 +174,16 @@ def test_crafted_websocket_values_are_refused(app, page):
             send(ws, _messages.GuiUpdateMessage(uuid, {"value": v}))
             time.sleep(0.2)
         wait_until(lambda: console.panel.refusals >= refusals + 4, 10, message="four refusals")
-    time.sleep(0.3)
+        # a checkbox: viser would cast None, 0, [] to False and "yes", [1, 2], 1 to True;
+        # values that would flip it are refused before viser stores them
+        box = console.panel.widgets["admittance.mask/0"]
+        mask = param(runtime, "admittance.mask")
+        for v in (None, 0, [], "") if mask[0] else ("yes", [1, 2], 1):
+            send(ws, _messages.GuiUpdateMessage(box._impl.uuid, {"value": v}))
+            time.sleep(0.1)
+    time.sleep(0.5)
+    assert param(runtime, "admittance.mask") == mask
+    assert box.value == mask[0]
     assert param(runtime, "admittance.gamma") == before
     assert widget.value == pytest.approx(before)
     wait_until(
