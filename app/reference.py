@@ -83,6 +83,15 @@ def leg_reference(
     The six arrays are views of one fresh buffer.
     """
     out = kk.face_reference(
+        *_kernel_args(geometry, face_d, face_d_dot, face_d_ddot, x_e, x_e_dot, x_e_ddot)
+    )
+    return LegReference(*kk.unpack_reference(out))
+
+
+def _kernel_args(geometry, face_d, face_d_dot, face_d_ddot, x_e, x_e_dot, x_e_ddot) -> tuple:
+    """The reference kernels' arguments: the geometry vector and the six 6-vectors as
+    kernel arrays (RobotError on another shape)."""
+    return (
         kk.geometry_vector(geometry),
         kk.as_kernel_array(face_d, _SHAPE6, "face_d"),
         kk.as_kernel_array(face_d_dot, _SHAPE6, "face_d_dot"),
@@ -91,7 +100,6 @@ def leg_reference(
         kk.as_kernel_array(x_e_dot, _SHAPE6, "x_e_dot"),
         kk.as_kernel_array(x_e_ddot, _SHAPE6, "x_e_ddot"),
     )
-    return LegReference(*kk.unpack_reference(out))
 
 
 def checked_leg_reference(
@@ -109,13 +117,7 @@ def checked_leg_reference(
     (:func:`robot.kinematics_kernel.face_reference_measures`); the same numbers as the two
     calls (tests/app/test_reference.py). Ask ``check_pose`` for the reasons of a refusal."""
     out = kk.face_reference_measures(
-        kk.geometry_vector(geometry),
-        kk.as_kernel_array(face_d, _SHAPE6, "face_d"),
-        kk.as_kernel_array(face_d_dot, _SHAPE6, "face_d_dot"),
-        kk.as_kernel_array(face_d_ddot, _SHAPE6, "face_d_ddot"),
-        kk.as_kernel_array(x_e, _SHAPE6, "x_e"),
-        kk.as_kernel_array(x_e_dot, _SHAPE6, "x_e_dot"),
-        kk.as_kernel_array(x_e_ddot, _SHAPE6, "x_e_ddot"),
+        *_kernel_args(geometry, face_d, face_d_dot, face_d_ddot, x_e, x_e_dot, x_e_ddot)
     )
     ref = LegReference(*kk.unpack_reference(out))
     return ref, within_limits(geometry, out[kk.REF_SIZE :], margin)

@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from control.admittance import (
+    _ONES6,
     AdmittanceController,
     AdmittanceOutput,
     AdmittanceParams,
@@ -41,9 +42,7 @@ from control.sensing import (
     sensing_step,
 )
 
-_OK, _WRENCH_TOO_LARGE = 0, 3  # the kernel's status (else control.sensing's)
-_ONES6 = np.ones(6)
-_ONES6.flags.writeable = False
+_OK = 0  # the kernel's status when both halves ran (else control.sensing's)
 
 
 @njit(cache=True, nogil=True)
@@ -58,16 +57,15 @@ def _kernel(saturation, gravity_map, g_world, compensate, c, d, a, b, face_map,
     when ``variable`` (else 0), K_D = (1 - alpha) K_Dc (else K_Dc), force = Q * mask (1 on
     compliant axes, 0 on stiff ones) and the fractional step (control.fractional._step_kernel)
     into z_new, acc_new, hist_new. The constants (model and plan) come first, then the
-    tick's inputs and outputs. Returns _OK, control.sensing's status or _WRENCH_TOO_LARGE
-    when Q^T Q is not finite (then the admittance outputs are not written)."""
+    tick's inputs and outputs. Returns _OK or control.sensing's status (then the admittance
+    outputs are not written). _pipeline refuses a q_i whose sum of squares, taken in the same
+    order as Q^T Q here, is not finite: the admittance law's "wrench too large" cannot occur."""
     status = _pipeline(x, bias, saturation, gravity_map, g_world, r, compensate, z_in, False,
                        c, d, a, b, face_map, tared, gravity, comp, y, z_out, q_i)  # fmt: skip
     if status != _OK:
         return status
     qq = q_i[0] * q_i[0] + q_i[1] * q_i[1] + q_i[2] * q_i[2] + q_i[3] * q_i[3]  # left to right,
     qq = qq + q_i[4] * q_i[4] + q_i[5] * q_i[5]  # as control.admittance._squared_norm
-    if not math.isfinite(qq):
-        return _WRENCH_TOO_LARGE
     a_k = math.tanh(qq) if variable else 0.0
     for i in range(6):
         alpha[i] = a_k
@@ -177,7 +175,7 @@ def sense_and_admit(
     """``pipeline.step(wrench_in_sensor, stamp, r_world_sensor)`` and, in one compiled call
     with it where it applies, ``controller.step(q_i)``: (sensing output, admittance output,
     or None when the admittance step was not taken: parameters pending, a release ramp, the
-    normalised alpha or a wrench it refuses; the caller then runs ``controller.step(q_i)``,
+    normalised alpha or a sample the stages refuse; the caller then runs ``controller.step(q_i)``,
     which applies or refuses them as always). SensorDataError from the sample as
     ``pipeline.step`` raises it, nothing advanced."""
     if controller.pending is None:

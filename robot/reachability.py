@@ -114,7 +114,7 @@ def check_pose(geometry: StewartGeometry, p, R, margin: float = 0.0) -> Reachabi
     (~5 us the kernel, mostly the SVD), ~3 us for the last pose again, against ~35 us for
     :func:`check_pose_numpy`, which it equals to round-off (benchmarks/reference.py).
     """
-    keep, usage_limit, angle_limits, min_ic, _, _ = _limits(geometry, margin)
+    keep, usage_limit, angle_limits, min_ic, universal, spherical = _limits(geometry, margin)
     p = np.asarray(p, dtype=float)
     R = np.asarray(R, dtype=float)
     if p.shape != (3,) or R.shape != (3, 3):
@@ -122,7 +122,7 @@ def check_pose(geometry: StewartGeometry, p, R, margin: float = 0.0) -> Reachabi
     m = _kernel_measures(kk.geometry_vector(geometry), p, R)
     if m[kk.MEAS_FINITE] == 0.0:
         return Reachability(False, ("non-finite pose",), _NAN6, _NAN6, _NAN6, _NAN6, 0.0)
-    ok = within_limits(geometry, m, margin)
+    ok = _within(m, usage_limit, min_ic, universal, spherical)
     _, ortho, ic = m[_SCALARS][:3].tolist()
     lengths, usage = m[_LENGTHS], m[_USAGE]
     reasons: tuple[str, ...] = ()
@@ -138,6 +138,11 @@ def within_limits(geometry: StewartGeometry, measures: np.ndarray, margin: float
     within every limit at ``margin``: the decision of :func:`check_pose`, for a caller that
     has the measures already (False for a non-finite pose)."""
     _, usage_limit, _, min_ic, universal, spherical = _limits(geometry, margin)
+    return _within(measures, usage_limit, min_ic, universal, spherical)
+
+
+def _within(measures, usage_limit, min_ic, universal, spherical) -> bool:
+    """The decision on packed measures with the limits of :func:`_limits`."""
     worst_usage, ortho, ic, finite, max_universal, max_spherical = measures[_SCALARS].tolist()
     return (
         finite != 0.0
