@@ -78,6 +78,8 @@ class WrenchInjector:
         self._pulse_end: float | None = None
         self._drag = _Ramp(zero, zero, 0.0, 0.0)
         self.drag_owner: str | None = None
+        # (test, drag, pulse_end, past the pulse, wrench, {n: rows}) while nothing ramps
+        self._steady: tuple | None = None
 
     def apply(self, profile: str, wrench, t: float, duration: float = 0.0) -> None:
         """Start ``profile`` at sim time ``t`` [s]; raises InjectionError, changing nothing."""
@@ -125,20 +127,49 @@ class WrenchInjector:
         return self._test.value(t)
 
     def wrench(self, t: float) -> np.ndarray:
-        """Total injected wrench at sim time ``t`` [N, N*m] (6,)."""
+        """Total injected wrench at sim time ``t`` [N, N*m] (6,); read-only while nothing
+        ramps (one array, reused)."""
+        steady = self._steady_over(t, t)
+        if steady is not None:
+            return steady[4]
         return self.test_wrench(t) + self._drag.value(t)
 
     def wrenches(self, times: list[float]) -> np.ndarray:
         """:meth:`wrench` at each of the increasing ``times`` [s], rows (n, 6); when nothing
-        ramps or ends among them (the common case) one row repeated, the same numbers."""
-        first, last = times[0], times[-1]
+        ramps or ends among them (the common case) one row repeated, the same numbers
+        (read-only, reused while nothing changes)."""
+        steady = self._steady_over(times[0], times[-1])
+        if steady is None:
+            return np.array([self.wrench(t) for t in times])
+        rows = steady[5].get(len(times))
+        if rows is None:
+            rows = np.empty((len(times), 6))
+            rows[:] = steady[4]
+            rows.setflags(write=False)
+            steady[5][len(times)] = rows
+        return rows
+
+    def _steady_over(self, first: float, last: float) -> tuple | None:
+        """The cached steady state if the wrench is constant over [first, last] [s] (no ramp
+        running, no pulse ending inside), else None. The profiles are replaced, never
+        changed in place, so their identity keys the cache."""
         test, drag, pulse_end = self._test, self._drag, self._pulse_end
-        if (
+        if not (
             (test.duration <= 0.0 or first >= test.t0 + test.duration)
             and (drag.duration <= 0.0 or first >= drag.t0 + drag.duration)
             and (pulse_end is None or last < pulse_end or first >= pulse_end)
         ):
-            rows = np.empty((len(times), 6))
-            rows[:] = self.wrench(first)
-            return rows
-        return np.array([self.wrench(t) for t in times])
+            return None
+        past_pulse = pulse_end is not None and first >= pulse_end
+        steady = self._steady
+        if (
+            steady is None
+            or steady[0] is not test
+            or steady[1] is not drag
+            or steady[2] != pulse_end
+            or steady[3] != past_pulse
+        ):
+            value = (np.zeros(6) if past_pulse else test.end) + drag.end
+            value.setflags(write=False)
+            steady = self._steady = (test, drag, pulse_end, past_pulse, value, {})
+        return steady

@@ -63,8 +63,9 @@ def test_bad_requests_are_refused_and_change_nothing(profile, wrench, duration):
 
 
 def test_wrenches_over_a_tick_equal_wrench_at_each_time():
-    """The batched substeps' rows against wrench(t) per substep time, through steps, pulses
-    ending inside a tick, ramps, releases and drags."""
+    """The batched substeps' rows against wrench(t) per substep time, and both against the
+    uncached sum of the two profiles, through steps, pulses ending inside a tick, ramps,
+    releases and drags (the steady-state cache must follow every change)."""
     inj = WrenchInjector()
     rng = np.random.default_rng(9)
     h = 0.001
@@ -84,3 +85,16 @@ def test_wrenches_over_a_tick_equal_wrench_at_each_time():
         rows = inj.wrenches(times)
         for k, t in enumerate(times):
             np.testing.assert_array_equal(rows[k], inj.wrench(t))
+            np.testing.assert_array_equal(rows[k], inj.test_wrench(t) + inj._drag.value(t))
+
+
+def test_the_steady_wrench_is_shared_read_only():
+    """While nothing ramps one array is handed out: no caller can change what the next reads."""
+    inj = WrenchInjector()
+    inj.apply("step", W, t=1.0)
+    w = inj.wrench(2.0)
+    with pytest.raises(ValueError):
+        w[0] = 1.0
+    with pytest.raises(ValueError):
+        inj.wrenches([2.0, 2.001])[0, 0] = 1.0
+    np.testing.assert_array_equal(inj.wrench(3.0), W)
