@@ -127,20 +127,24 @@ class WrenchInjector:
         return self._test.value(t)
 
     def wrench(self, t: float) -> np.ndarray:
-        """Total injected wrench at sim time ``t`` [N, N*m] (6,); read-only while nothing
-        ramps (one array, reused)."""
+        """Total injected wrench at sim time ``t`` [N, N*m] (6,), read-only (one array, reused
+        while nothing ramps; always read-only, so the compiled steps see one array kind)."""
         steady = self._steady_over(t, t)
         if steady is not None:
             return steady[4]
-        return self.test_wrench(t) + self._drag.value(t)
+        w = self.test_wrench(t) + self._drag.value(t)
+        w.setflags(write=False)
+        return w
 
     def wrenches(self, times: list[float]) -> np.ndarray:
         """:meth:`wrench` at each of the increasing ``times`` [s], rows (n, 6); when nothing
         ramps or ends among them (the common case) one row repeated, the same numbers
-        (read-only, reused while nothing changes)."""
+        (read-only; reused while nothing changes)."""
         steady = self._steady_over(times[0], times[-1])
         if steady is None:
-            return np.array([self.wrench(t) for t in times])
+            rows = np.array([self.wrench(t) for t in times])
+            rows.setflags(write=False)
+            return rows
         rows = steady[5].get(len(times))
         if rows is None:
             rows = np.empty((len(times), 6))

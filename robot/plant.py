@@ -1,9 +1,13 @@
 """The simulated Stewart platform: Pinocchio closed chain, friction, end-stops, 1 ms steps.
 
 The tree of robot/urdf.py (legs of universal + prismatic joints, free-flying platform) is closed
-by six ``CONTACT_3D`` constraints (robot/pin_model.py) and integrated with
-``pin.constraintDynamics`` (exact KKT solve, ``ProximalSettings(1e-12, 0, 1)``, Baumgarte
-stabilisation) and semi-implicit Euler: ``v += a dt; q = integrate(q, v dt)``.
+by six ``CONTACT_3D`` constraints (robot/pin_model.py) and integrated with the exact KKT solve
+of ``pin.constraintDynamics`` (``ProximalSettings(1e-12, 0, 1)``, Baumgarte stabilisation) and
+semi-implicit Euler: ``v += a dt; q = integrate(q, v dt)``. Pinocchio computes the mass matrix
+and the bias forces (``pin.crba``, ``pin.nonLinearEffects``); the loops' Jacobian and drift, the
+solve and the integration are one compiled call for this tree
+(robot/closed_chain_kernel.py, the same results as ``constraintDynamics`` + ``integrate`` to
+~1e-14, tests/robot/test_closed_chain_kernel.py), ~7 us a step against ~13 us.
 
 Per step the generalised force on each prismatic joint is the actuator force (saturated at the
 force limit) + leg friction + end-stop force; the external wrench (what the environment exerts
@@ -30,14 +34,14 @@ Poses and twists (:meth:`StewartPlant.platform_pose`, ``face_pose``, ``face_twis
 computed on first use, once per state, and returned as read-only arrays.
 
 The step's own arithmetic (saturation, friction, end-stops, the face wrench reduced to the
-platform joint) is compiled (robot/plant_kernel.py) around the two Pinocchio calls
-(``constraintDynamics``, ``integrate``). Three ways in: :meth:`StewartPlant.step` (forces and
-a wrench), :meth:`StewartPlant.step_in_contact` (the fixed segment's contact added, one
-compiled call: robot/contact_step.py) and :meth:`StewartPlant.run_steps` (several steps whose
-forces a compiled caller fills, one snapshot at the end: the docking loop's substeps).
+platform joint) is compiled too (robot/plant_kernel.py). Three ways in:
+:meth:`StewartPlant.step` (forces and a wrench), :meth:`StewartPlant.step_in_contact` (the
+fixed segment's contact added, one compiled call: robot/contact_step.py) and
+:meth:`StewartPlant.run_steps` (several steps whose forces a compiled caller fills, one
+snapshot at the end: the docking loop's substeps).
 
-Measured (benchmarks/plant.py): ~20-25 us per step (~11 us of it in ``constraintDynamics``);
-60 s of leg-PD motion with a loop residual ~6e-8 m.
+Measured (benchmarks/plant.py, benchmarks/closed_chain_step.py): ~7 us per step for the
+dynamics and the integration; 60 s of leg-PD motion with a loop residual ~6e-8 m.
 """
 
 from __future__ import annotations
@@ -49,18 +53,13 @@ from typing import NamedTuple, NoReturn
 import numpy as np
 import pinocchio as pin
 
+from robot.closed_chain_kernel import closed_chain_constants, closed_chain_step
 from robot.contact_step import contact_step_forces
 from robot.errors import PlantDivergedError, RobotError
 from robot.geometry import StewartGeometry
 from robot.kinematics import jacobian
 from robot.pin_model import N_LEGS, ChainModel
-from robot.plant_kernel import (
-    advance_velocity,
-    all_finite,
-    generalized_forces,
-    load_wrench,
-    state_frames,
-)
+from robot.plant_kernel import generalized_forces, load_wrench, state_frames
 from robot.plant_params import PayloadSpec, SimulationParams, TruePlantParams
 from robot.reachability import require_reachable
 
@@ -153,7 +152,8 @@ class PlantSnapshot(NamedTuple):
         friction_forces, end_stop_forces: [N], (6,) each, positive extends.
         end_stop_contact: legs past a stroke end in the last step, (6,) bool.
         face_wrench_world: external wrench of the last step at the end face, world [N, N*m].
-        constraint_forces: ``data.lambda_c`` of the last step (18,).
+        constraint_forces: the loops' forces of the last step (18,), Pinocchio's
+            ``data.lambda_c`` convention: three per loop, on the leg tip, in its frame [N].
     """
 
     step_count: int
@@ -257,7 +257,7 @@ class StewartPlant:
         self._R0 = np.array(placement.rotation)
         self._p0 = np.array(placement.translation)
         self._dt = self.sim.dt
-        self._prox = pin.ProximalSettings(1e-12, 0.0, 1)
+        (self._closed_chain,) = closed_chain_constants(c)
         self._gravity = _frozen(self.params.gravity)
         self._face_in_platform = self.geometry.face_in_platform
         # the plant's constants of contact_step_forces, in its argument order
@@ -292,20 +292,18 @@ class StewartPlant:
         self._state_frames()
         self._chain.close_loops(st.q)  # read-only, as in the check
         self.load_wrench_in_sensor()
-        # run_steps: v read-only (a state's) or not (its own), ddq always fresh from Pinocchio
-        for v in (st.v, st.v.copy()):
-            advance_velocity(
-                v, np.zeros(self._nv), self._dt, np.empty(self._nv), np.empty(self._nv)
-            )
-        all_finite(st.q.copy(), st.q.copy())  # q_new, as the steps check it
+        # a step starts from a state's read-only (q, v) or, inside run_steps, from the
+        # writable ones of the step before
+        for q, v in ((st.q, st.v), (st.q.copy(), st.v.copy())):
+            self._integrate(q, v, np.zeros(self._nv), st.step_count)
 
     def warm_contact_step(self, contact, p_fixed, R_fixed) -> None:
         """Compile (or load) :meth:`step_in_contact`'s kernel for ``contact`` now, with the
-        argument kinds of a step; the state is not touched."""
+        argument kinds of a step (the external wrench read-only); the state is not touched."""
         st = self._state
         consts, n, size = contact.kernel_inputs
         contact_step_forces(
-            np.zeros(6), np.zeros(6), st.q, st.v, self._layout, self._limits, self._R0,
+            np.zeros(6), _ZERO6, st.q, st.v, self._layout, self._limits, self._R0,
             self._p0, self._face_in_platform, consts, p_fixed, R_fixed, np.empty((9, 3)),
             np.empty(size), np.empty(n, np.bool_), np.empty(6), np.zeros(self._nv),
             np.empty((3, 6)), np.zeros(6, dtype=bool),
@@ -413,14 +411,14 @@ class StewartPlant:
         taken; a failed loop-closure check returns to the last checked state and raises
         PlantDivergedError, as :meth:`step` does.
         """
-        data, nv, every = self._chain.data, self._nv, self._check_every
+        nv, every = self._nv, self._check_every
         st = self._state
         q, v, count = st.q, st.v, st.step_count
         last = None  # (prev_q, prev_v, ddq, legs, stops, wrench, lambda) of the last step
         # the buffers a state keeps (legs, stops, wrench): two sets in turn, so that an attempt
         # the caller refuses never writes into those of the last step taken
         spare = np.empty((3, 6)), np.zeros(6, dtype=bool), np.empty(6)
-        tau = np.empty(nv)  # read by constraintDynamics only: one buffer, zeroed per step
+        tau = np.empty(nv)  # read by the step's solve only: one buffer, zeroed per step
         try:
             for k in range(n):
                 tau.fill(0.0)
@@ -428,13 +426,12 @@ class StewartPlant:
                 stops.fill(False)
                 if not forces(q, v, k, tau, legs, stops, wrench):
                     break
-                q_new, v_new, ddq = self._integrate(q, v, tau, count)
+                q_new, v_new, ddq, lam = self._integrate(q, v, tau, count)
                 if last is None:  # the previous step's buffers are held by a state
                     spare = np.empty((3, 6)), np.zeros(6, dtype=bool), np.empty(6)
                 else:
                     spare = last[3:6]
-                # the constraint forces now: a later (refused or diverging) step rewrites them
-                last = (q, v, ddq, legs, stops, wrench, data.lambda_c.copy())
+                last = (q, v, ddq, legs, stops, wrench, lam)
                 q, v, count = q_new, v_new, count + 1
                 if count % every == 0:  # checked (and maybe projected) like step() does
                     done, last = last, None  # committed once, even if the check raises
@@ -449,24 +446,28 @@ class StewartPlant:
         """Integrate one step from ``st`` under the generalized forces ``tau`` (nv,); ``legs``
         (3, 6) [N] actuator/friction/end-stop forces, ``stops`` (6,) end-stop contact and
         ``wrench`` (6,) are recorded in the new state."""
-        q_new, v_new, ddq = self._integrate(st.q, st.v, tau, st.step_count)
-        lam = self._chain.data.lambda_c.copy()  # Pinocchio's data: the next call rewrites it
+        q_new, v_new, ddq, lam = self._integrate(st.q, st.v, tau, st.step_count)
         self._commit(st.step_count + 1, q_new, v_new, st.q, st.v, ddq, legs, stops, wrench, lam)
 
     def _integrate(self, q, v, tau, count: int):
-        """(q_new, v_new, ddq) of one step from (q, v) under ``tau``: the closed-chain
-        acceleration (``pin.constraintDynamics``), v_new = v + ddq dt, q_new = q (+) v_new dt
-        (``pin.integrate``). PlantDivergedError, reporting step ``count``'s start time, if the
-        new state is not finite."""
-        c, dt = self._chain, self._dt
-        ddq = pin.constraintDynamics(c.model, c.data, q, v, tau, c.cms, c.cds, self._prox)
-        v_new, dq = np.empty(self._nv), np.empty(self._nv)
-        finite = advance_velocity(v, ddq, dt, v_new, dq)
-        q_new = pin.integrate(c.model, q, dq)
-        if not (finite and all_finite(q_new, q_new)):
-            t = count * dt
+        """(q_new, v_new, ddq, lambda) of one step from (q, v) under ``tau``: Pinocchio's mass
+        matrix and bias forces (``pin.crba``, ``pin.nonLinearEffects``), then one compiled
+        call (:func:`robot.closed_chain_kernel.closed_chain_step`) for the closed-chain
+        acceleration and constraint forces (what ``pin.constraintDynamics`` gives, to ~1e-14),
+        v_new = v + ddq dt and q_new = q (+) v_new dt (``pin.integrate``, bit for bit).
+        PlantDivergedError, reporting step ``count``'s start time, if the new state is not
+        finite (or a leg's loop Jacobian is singular)."""
+        model, data = self._chain.model, self._chain.data
+        M = pin.crba(model, data, q)
+        nle = pin.nonLinearEffects(model, data, q, v)
+        nv = self._nv
+        q_new, v_new, ddq, lam = np.empty(nv + 1), np.empty(nv), np.empty(nv), np.empty(18)
+        if not closed_chain_step(
+            q, v, tau, M, nle, self._closed_chain, self._dt, q_new, v_new, ddq, lam
+        ):
+            t = count * self._dt
             raise PlantDivergedError(f"plant state went non-finite at t = {t:.4f} s")
-        return q_new, v_new, ddq
+        return q_new, v_new, ddq, lam
 
     def _commit(self, count, q, v, prev_q, prev_v, ddq, legs, stops, wrench, lam) -> None:
         """Make the state after step ``count`` (arrays made read-only; ``lam`` the step's

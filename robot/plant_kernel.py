@@ -1,7 +1,6 @@
 """Compiled (numba) arithmetic of one :class:`robot.plant.StewartPlant` step.
 
-Two kernels on plain float arrays, around the Pinocchio calls (``constraintDynamics`` and
-``integrate`` stay in Python):
+Kernels on plain float arrays beside the closed-chain step (robot/closed_chain_kernel.py):
 
 - :func:`generalized_forces`: the joint-space force vector tau (nv,) of a step: actuator
   forces saturated at the force limit, smooth leg friction ``-c v - F_c tanh(v / v_eps)``
@@ -132,18 +131,6 @@ def generalized_forces(
         tau[ff_v + 3] = t0 + (r1 * f2 - r2 * f1)
         tau[ff_v + 4] = t1 + (r2 * f0 - r0 * f2)
         tau[ff_v + 5] = t2 + (r0 * f1 - r1 * f0)
-    return True
-
-
-@njit(cache=True, nogil=True)
-def all_finite(a: np.ndarray, b: np.ndarray) -> bool:
-    """No NaN or infinity in ``a`` or ``b``."""
-    for x in a:
-        if not math.isfinite(x):
-            return False
-    for x in b:
-        if not math.isfinite(x):
-            return False
     return True
 
 
@@ -325,22 +312,6 @@ def load_wrench(
 
 
 @njit(cache=True, nogil=True)
-def advance_velocity(v: np.ndarray, ddq: np.ndarray, dt: float, v_new: np.ndarray,
-                     dq: np.ndarray) -> bool:  # fmt: skip
-    """Explicit (semi-implicit Euler) velocity update of a step: ``v_new = v + ddq dt`` and the
-    configuration increment ``dq = v_new dt`` (the same operations as the NumPy expressions);
-    False if v_new is not finite."""
-    finite = True
-    for i in range(v.shape[0]):
-        vi = v[i] + ddq[i] * dt
-        v_new[i] = vi
-        dq[i] = vi * dt
-        if not math.isfinite(vi):
-            finite = False
-    return finite
-
-
-@njit(cache=True, nogil=True)
 def rotation_quaternion(R: np.ndarray, out: np.ndarray, o: int) -> None:
     """out[o:o+4] = (x, y, z, w) of the rotation matrix R, Eigen's algorithm (what
     ``pin.SE3ToXYZQUAT`` evaluates)."""
@@ -448,8 +419,6 @@ def leg_space_terms(
 
 
 __all__ = [
-    "advance_velocity",
-    "all_finite",
     "close_loops",
     "configuration",
     "generalized_forces",

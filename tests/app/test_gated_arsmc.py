@@ -125,15 +125,15 @@ def test_a_divergence_leaves_the_same_loop_on_both_paths(monkeypatch, how):
             loop.tick()
             plant.sim = sim
         else:
-            calls, good, at = {"n": 0}, plant_module.all_finite, int(how.split()[1])
+            calls, good, at = {"n": 0}, plant_module.closed_chain_step, int(how.split()[1])
 
-            def failing(a, b, good=good, calls=calls, at=at):
+            def failing(*args, good=good, calls=calls, at=at):
                 calls["n"] += 1
-                return False if calls["n"] == at else good(a, b)
+                return False if calls["n"] == at else good(*args)
 
-            monkeypatch.setattr(plant_module, "all_finite", failing)
+            monkeypatch.setattr(plant_module, "closed_chain_step", failing)
             loop.tick()
-            monkeypatch.setattr(plant_module, "all_finite", good)
+            monkeypatch.setattr(plant_module, "closed_chain_step", good)
         results.append(
             (
                 plant.snapshot(),

@@ -8,7 +8,7 @@ import pytest
 
 from robot.errors import RobotError
 from robot.plant import StewartPlant
-from robot.plant_kernel import all_finite, generalized_forces, quaternion_matrix, state_frames
+from robot.plant_kernel import generalized_forces, quaternion_matrix, state_frames
 from robot.plant_params import EndStopParams, FrictionParams
 
 
@@ -158,17 +158,6 @@ def test_friction_kernel_formula_is_the_parameter_class():
     v[plant.chain.idx.prismatic_v] = rates
     f_fric = _forces(plant, np.zeros(6), np.zeros(6), q, v)[1][1]
     np.testing.assert_allclose(f_fric, fr.forces(rates), rtol=1e-15, atol=1e-15)
-
-
-def test_all_finite_finds_any_nan_or_infinity():
-    a, b = np.zeros(25), np.full(24, 1e308)
-    assert all_finite(a, b)
-    for bad in (np.nan, np.inf, -np.inf):
-        for arr in (a, b):
-            for i in (0, 7, arr.size - 1):
-                x = arr.copy()
-                x[i] = bad
-                assert not all_finite(x, b) if arr is a else not all_finite(a, x)
 
 
 def test_non_finite_command_is_refused_and_changes_nothing():
