@@ -650,8 +650,8 @@ class DockingLoop:
         for q, v in ((st.q, st.v), (st.q.copy(), st.v.copy())):
             substep_forces(
                 fc.legs_at, fc.l0, fc.bounds, *rows, warm.accelerations, u_ff, gains,
-                self.injector.wrenches([0.0] * n), *self.plant.force_constants, *fc.contact, fc.thresholds,
-                fc.seat_tolerance, self.arsmc.state.m_hat.copy(), np.empty((2, 6)),
+                self.injector.wrenches([0.0] * n), *self.plant.force_constants, *fc.contact,
+                fc.thresholds, fc.seat_tolerance, self.arsmc.state.m_hat.copy(), np.empty((2, 6)),
                 np.zeros(3, np.int64), np.empty(fc.out_size), np.empty(fc.n_pins, np.bool_),
                 np.empty(5), q, v, 0, np.zeros(st.v.shape[0]), np.empty((3, 6)),
                 np.zeros(6, bool), np.empty(6),

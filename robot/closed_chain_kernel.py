@@ -46,8 +46,15 @@ its Taylor branches below eps^(1/4)), position ``quat * t + p``, quaternion ``qu
 negated if its dot product with ``quat`` is negative, then ``firstOrderNormalize``
 (coefficients times (3 - |q|^2) / 2, src/math/quaternion.hxx).
 
-Units: m, rad, s, kg, N. tests/robot/test_closed_chain_kernel.py checks the kernel against
-Pinocchio (ddq, lambda to ~1e-14 relative); benchmarks/closed_chain_step.py times both paths.
+:func:`leg_space_terms` (the nominal model's, robot/nominal.py) reuses the loop Jacobians at
+v = 0 for the leg-space terms at a closed configuration: with J v = 0, each leg's joint rates
+are v_i = -L_i^-1 Jp_i v_p, the leg rates ldot = A v_p (A's rows the PZ rows of -L_i^-1 Jp_i),
+so the velocity basis S (v = S ldot) has platform rows A^-1 and leg rows -L_i^-1 Jp_i A^-1,
+and S^T M S, S^T g follow by M's diagonal blocks.
+
+Units: m, rad, s, kg, N. tests/robot/test_closed_chain_kernel.py checks the kernels against
+Pinocchio (ddq, lambda to ~1e-14 relative; S, S^T M S, S^T g to ~1e-15);
+benchmarks/closed_chain_step.py and benchmarks/nominal_terms.py time both paths.
 """
 
 from __future__ import annotations
@@ -63,6 +70,7 @@ NQ, NV, NC = 25, 24, 18  # configuration, velocity and constraint sizes
 FF = 18  # first q and v index of the free-flyer
 _EPS = float(np.finfo(float).eps)
 _TS_PREC = _EPS**0.25  # TaylorSeriesExpansion<double>::precision<3>()
+COND_MAX = 1e12  # leg_space_terms: largest Frobenius condition number of L_i and A
 
 # layout of the constants array (7, LEG_WIDTH): rows 0..5 legs, row 6 the platform
 LEG_RX_R, LEG_RX_P = 0, 9  # RX joint placement: rotation (row major), translation [m]
@@ -312,6 +320,26 @@ def _inverse3(A: np.ndarray, o: int, out: np.ndarray) -> bool:
 
 
 @njit(cache=True, nogil=True)
+def _platform_pose(q: np.ndarray, P: np.ndarray, R: np.ndarray, pP: np.ndarray) -> None:
+    """Fill the platform's world rotation R = R0 R(quat) (Eigen's formula, as the free-flyer)
+    and origin pP = p0 + R0 xyz from q's free-flyer; ``P``: the platform row of the constants."""
+    x, y, z, w = q[FF + 3], q[FF + 4], q[FF + 5], q[FF + 6]
+    tx, ty, tz = 2.0 * x, 2.0 * y, 2.0 * z
+    twx, twy, twz = tx * w, ty * w, tz * w
+    txx, txy, txz = tx * x, ty * x, tz * x
+    tyy, tyz, tzz = ty * y, tz * y, tz * z
+    q00, q01, q02 = 1.0 - (tyy + tzz), txy - twz, txz + twy
+    q10, q11, q12 = txy + twz, 1.0 - (txx + tzz), tyz - twx
+    q20, q21, q22 = txz - twy, tyz + twx, 1.0 - (txx + tyy)
+    for k in range(3):
+        a, b, c = P[PLAT_R + 3 * k], P[PLAT_R + 3 * k + 1], P[PLAT_R + 3 * k + 2]
+        R[k, 0] = a * q00 + b * q10 + c * q20
+        R[k, 1] = a * q01 + b * q11 + c * q21
+        R[k, 2] = a * q02 + b * q12 + c * q22
+        pP[k] = P[PLAT_P + k] + (a * q[FF] + b * q[FF + 1] + c * q[FF + 2])
+
+
+@njit(cache=True, nogil=True)
 def closed_chain_step(
     q: np.ndarray,
     v: np.ndarray,
@@ -361,22 +389,9 @@ def closed_chain_step(
     pP = buf[n : n + 3]
     n += 3
     dq = buf[n : n + NV]
-    # platform pose: R = R0 R(quat) (Eigen's formula, as the free-flyer), pP = p0 + R0 xyz
+    # platform pose: R = R0 R(quat), pP = p0 + R0 xyz
     P = consts[N_LEGS]
-    x, y, z, w = q[FF + 3], q[FF + 4], q[FF + 5], q[FF + 6]
-    tx, ty, tz = 2.0 * x, 2.0 * y, 2.0 * z
-    twx, twy, twz = tx * w, ty * w, tz * w
-    txx, txy, txz = tx * x, ty * x, tz * x
-    tyy, tyz, tzz = ty * y, tz * y, tz * z
-    q00, q01, q02 = 1.0 - (tyy + tzz), txy - twz, txz + twy
-    q10, q11, q12 = txy + twz, 1.0 - (txx + tzz), tyz - twx
-    q20, q21, q22 = txz - twy, tyz + twx, 1.0 - (txx + tyy)
-    for k in range(3):
-        a, b, c = P[PLAT_R + 3 * k], P[PLAT_R + 3 * k + 1], P[PLAT_R + 3 * k + 2]
-        R[k, 0] = a * q00 + b * q10 + c * q20
-        R[k, 1] = a * q01 + b * q11 + c * q21
-        R[k, 2] = a * q02 + b * q12 + c * q22
-        pP[k] = P[PLAT_P + k] + (a * q[FF] + b * q[FF + 1] + c * q[FF + 2])
+    _platform_pose(q, P, R, pP)
     kp, kd = P[PLAT_KP], P[PLAT_KD]
     vb, wb = v[FF : FF + 3], v[FF + 3 : FF + 6]
     for i in range(N_LEGS):
@@ -461,6 +476,182 @@ def closed_chain_step(
     return finite
 
 
+@njit(cache=True, nogil=True)
+def _invert6(A: np.ndarray, out: np.ndarray) -> bool:
+    """out (6, 6) = A^-1 by Gauss-Jordan elimination with partial pivoting (A overwritten);
+    False if a pivot is zero or NaN (conditioning is the caller's test)."""
+    for r in range(6):
+        for c in range(6):
+            out[r, c] = 1.0 if r == c else 0.0
+    for c in range(6):
+        piv, big = c, abs(A[c, c])
+        for r in range(c + 1, 6):
+            if abs(A[r, c]) > big:
+                piv, big = r, abs(A[r, c])
+        if not big > 0.0:  # also NaN
+            return False
+        if piv != c:
+            for k in range(6):
+                A[c, k], A[piv, k] = A[piv, k], A[c, k]
+                out[c, k], out[piv, k] = out[piv, k], out[c, k]
+        inv = 1.0 / A[c, c]
+        for k in range(6):
+            A[c, k] *= inv
+            out[c, k] *= inv
+        for r in range(6):
+            if r != c:
+                f = A[r, c]
+                if f != 0.0:
+                    for k in range(6):
+                        A[r, k] -= f * A[c, k]
+                        out[r, k] -= f * out[c, k]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def leg_space_terms(
+    q: np.ndarray,
+    M: np.ndarray,
+    g: np.ndarray,
+    consts: np.ndarray,
+    S: np.ndarray,
+    inertia: np.ndarray,
+    gravity: np.ndarray,
+) -> bool:
+    """The closed chain's leg-space terms at a closed configuration ``q`` (25,), from the
+    analytic loop Jacobians of :func:`closed_chain_step` (no Pinocchio Jacobian): the velocity
+    basis ``S`` (24, 6) (v = S ldot, ldot the six prismatic rates; J S = 0, the prismatic rows
+    the identity), ``inertia`` = S^T M S (6, 6) and ``gravity`` = S^T g (6,).
+
+    With the loops closed, J v = 0 gives each leg's joint rates v_i = -X_i v_p, X_i =
+    L_i^-1 Jp_i; its prismatic rate is the PZ row, so ldot = A v_p with A's row i
+    -X_i[2, :], and::
+
+        S = [leg i rows: -X_i A^-1 (row 2: e_i exactly); platform rows: A^-1]
+
+    in Pinocchio's v order (leg i on rows 3i..3i+2, the free-flyer on 18..23; column i: leg
+    i). Products by blocks: inertia = sum_i S_i^T M_i S_i + S_p^T M_p S_p (M's diagonal
+    blocks, upper triangles only: what ``pin.crba`` fills; exactly symmetric), gravity
+    = S^T g (``g``: ``pin.computeGeneralizedGravity``).
+
+    Args:
+        q: configuration (25,) (its loops closed: S is the null space at q's Jacobian).
+        M: ``pin.crba``'s mass matrix (24, 24).
+        g: generalized gravity (24,).
+        consts: (7, LEG_WIDTH), from :func:`closed_chain_constants` (the gains unused).
+        S, inertia, gravity: outputs (24, 6), (6, 6), (6,).
+
+    Returns False (the outputs then meaningless) at a singular configuration: a leg's L_i or
+    A singular to working precision (:func:`_inverse3`'s test, and a Frobenius condition number
+    |B| |B^-1| above ``COND_MAX`` for B = L_i and A: a leg at its universal joint's gimbal
+    lock has a vanishing column that the column-scaled determinant test alone accepts), or
+    anything computed not finite.
+    """
+    buf = np.zeros(NC * 6 + 2 * NC * 3 + 36 + 36 + NC + 9 + 3 + NV)
+    n = 0
+    X = buf[n : n + NC * 6].reshape((NC, 6))  # platform columns Jp of J, then L^-1 Jp
+    n += NC * 6
+    L = buf[n : n + NC * 3].reshape((NC, 3))  # leg columns of J (3x3 per loop)
+    n += NC * 3
+    Li = buf[n : n + NC * 3].reshape((NC, 3))  # their inverses
+    n += NC * 3
+    A = buf[n : n + 36].reshape((6, 6))  # ldot = A v_p
+    n += 36
+    T = buf[n : n + 36].reshape((12, 3))  # scratch rotations of a leg
+    n += 36
+    rhs = buf[n : n + NC]  # the loops' right sides (unused here)
+    n += NC
+    R = buf[n : n + 9].reshape((3, 3))
+    n += 9
+    pP = buf[n : n + 3]
+    n += 3
+    zero = buf[n : n + NV]  # v = 0: the Jacobian blocks do not depend on it
+    _platform_pose(q, consts[N_LEGS], R, pP)
+    for i in range(N_LEGS):
+        o = 3 * i
+        _leg_loop(q, zero, consts[i], R, pP, zero[:3], zero[3:6], 0.0, 0.0, o, T, L, X, rhs)
+        if not _inverse3(L, o, Li):
+            return False
+        nl = ni = 0.0
+        for r in range(o, o + 3):
+            for k in range(3):
+                nl += L[r, k] * L[r, k]
+                ni += Li[r, k] * Li[r, k]
+        if not nl * ni <= COND_MAX * COND_MAX:  # also NaN
+            return False
+        for a in range(6):
+            j0, j1, j2 = X[o, a], X[o + 1, a], X[o + 2, a]
+            for k in range(3):
+                X[o + k, a] = Li[o + k, 0] * j0 + Li[o + k, 1] * j1 + Li[o + k, 2] * j2
+            A[i, a] = -X[o + 2, a]
+    na = 0.0
+    for r in range(6):
+        for k in range(6):
+            na += A[r, k] * A[r, k]
+    P = S[FF : FF + 6]  # the platform rows: A^-1
+    if not _invert6(A, P):
+        return False
+    ni = 0.0
+    for r in range(6):
+        for k in range(6):
+            ni += P[r, k] * P[r, k]
+    if not na * ni <= COND_MAX * COND_MAX:
+        return False
+    for i in range(N_LEGS):
+        o = 3 * i
+        for c in range(6):
+            for k in range(2):
+                s = 0.0
+                for a in range(6):
+                    s -= X[o + k, a] * P[a, c]
+                S[o + k, c] = s
+            S[o + 2, c] = 1.0 if c == i else 0.0
+    # inertia (lower triangle, then mirrored) and gravity, block by block
+    for a in range(6):
+        s = 0.0
+        for k in range(NV):
+            s += S[k, a] * g[k]
+        gravity[a] = s
+        for c in range(a + 1):
+            inertia[a, c] = 0.0
+    for i in range(N_LEGS):
+        o = 3 * i
+        m00, m01, m02 = M[o, o], M[o, o + 1], M[o, o + 2]
+        m11, m12, m22 = M[o + 1, o + 1], M[o + 1, o + 2], M[o + 2, o + 2]
+        for c in range(6):
+            s0, s1, s2 = S[o, c], S[o + 1, c], S[o + 2, c]
+            n0 = m00 * s0 + m01 * s1 + m02 * s2  # (M_i S_i)[:, c]
+            n1 = m01 * s0 + m11 * s1 + m12 * s2
+            n2 = m02 * s0 + m12 * s1 + m22 * s2
+            for a in range(c, 6):
+                inertia[a, c] += S[o, a] * n0 + S[o + 1, a] * n1 + S[o + 2, a] * n2
+    N = A  # scratch now: M_p A^-1, M_p from its upper triangle
+    for r in range(6):
+        for c in range(6):
+            s = 0.0
+            for k in range(6):
+                m = M[FF + r, FF + k] if r <= k else M[FF + k, FF + r]
+                s += m * P[k, c]
+            N[r, c] = s
+    finite = True
+    for c in range(6):
+        for a in range(c, 6):
+            s = inertia[a, c]
+            for k in range(6):
+                s += P[k, a] * N[k, c]
+            inertia[a, c] = s
+            inertia[c, a] = s
+            if not math.isfinite(s):
+                finite = False
+        if not math.isfinite(gravity[c]):
+            finite = False
+    for k in range(NV):
+        for c in range(6):
+            if not math.isfinite(S[k, c]):
+                finite = False
+    return finite
+
+
 def closed_chain_constants(chain) -> tuple[np.ndarray]:
     """(consts,): the model constants of :func:`closed_chain_step` for ``chain`` (a
     :class:`robot.pin_model.ChainModel`), read from its Pinocchio model and constraints: a
@@ -527,4 +718,9 @@ def closed_chain_constants(chain) -> tuple[np.ndarray]:
     return (consts,)
 
 
-__all__ = ["closed_chain_constants", "closed_chain_step", "integrate_free_flyer"]
+__all__ = [
+    "closed_chain_constants",
+    "closed_chain_step",
+    "integrate_free_flyer",
+    "leg_space_terms",
+]

@@ -16,11 +16,13 @@ and no friction (what both controllers are told, DESIGN.md section 5):
   computed exactly as ``-Lambda ldd0 - S^T g`` with ldd0 the leg accelerations of the
   constrained model under zero leg force.
 
-Cost (this shared 2-core machine): gravity + inertia together ~29 us per new pose (the
-compiled IK configuration; Pinocchio's joint Jacobians, ``crba`` and gravity; the loops'
-Jacobian; the compiled 18 x 18 solve for S and its products); a repeated call at the same
-pose hits a one-entry cache (exact match, or within ``cache_tolerance`` [m, and
-rotation-matrix entries] if set), ~2 us; ``bias_leg_forces`` ~85 us.
+Cost (this shared 2-core machine, benchmarks/nominal_terms.py): gravity + inertia together
+~12 us (minimum; median ~16 us) per new pose (the compiled IK configuration; Pinocchio's
+``crba`` and gravity; S and its products from the loops' analytic Jacobians,
+:func:`robot.closed_chain_kernel.leg_space_terms`), against ~19 us (median ~27 us) with
+Pinocchio's loop Jacobian and an 18 x 18 solve; a repeated call at the same pose hits a
+one-entry cache (exact match, or within ``cache_tolerance`` [m, and rotation-matrix entries]
+if set), ~2 us; ``bias_leg_forces`` ~85 us.
 """
 
 from __future__ import annotations
@@ -31,6 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from robot.closed_chain_kernel import closed_chain_constants
+from robot.closed_chain_kernel import leg_space_terms as _leg_space_terms
 from robot.errors import RobotError
 from robot.geometry import StewartGeometry
 from robot.kinematics import jacobian
@@ -101,7 +105,7 @@ class NominalModel:
         self._chain = ChainModel(geometry, gravity=gravity)
         self._zero_v = np.zeros(self._chain.model.nv)
         self._prox = pin.ProximalSettings(1e-12, 0.0, 1)
-        self._constraints = tuple(zip(self._chain.cms, self._chain.cds, strict=True))
+        (self._consts,) = closed_chain_constants(self._chain)
         self._key: list[float] | None = None  # p and R of the cached pose
         self._cached: tuple[np.ndarray, np.ndarray, LegDynamics] | None = None
 
@@ -149,16 +153,14 @@ class NominalModel:
         _check_pose(p, R)
         c = self._chain
         q = c.configuration(p, R)
-        # the joints' Jacobians, M (upper triangle), g and the loops' Jacobian: ~7 us, against
-        # ~13 us for one constraint-dynamics pass at rest, whose KKT factorisation is not used
-        model, data = c.model, c.data
-        pin.computeJointJacobians(model, data, q)
-        pin.crba(model, data, q)
-        g = pin.computeGeneralizedGravity(model, data, q)
-        for constraint, constraint_data in self._constraints:
-            constraint.calc(model, data, constraint_data)
-        jc = pin.getConstraintsJacobian(model, data, c.cms, c.cds)
-        S, inertia, gravity = c.leg_space_terms(jc, data.M, g)  # compiled
+        # M (upper triangle) and g from Pinocchio, then S and its products from the loops'
+        # analytic Jacobians (compiled, robot/closed_chain_kernel.py): ~2.5 us, against ~12 us
+        # for Pinocchio's joint and loop Jacobians and the 18 x 18 solve for S
+        M = pin.crba(c.model, c.data, q)
+        g = pin.computeGeneralizedGravity(c.model, c.data, q)
+        S, inertia, gravity = np.empty((c.model.nv, 6)), np.empty((6, 6)), np.empty(6)
+        if not _leg_space_terms(q, M, g, self._consts, S, inertia, gravity):
+            raise RobotError("singular closed-chain configuration: passive joints undetermined")
         dyn = LegDynamics(inertia=inertia, gravity_forces=gravity)
         dyn.inertia.flags.writeable = False
         dyn.gravity_forces.flags.writeable = False

@@ -7,6 +7,11 @@ Agreement: ddq and lambda norm-wise relative, ``|x - x_ref| / |x_ref| <= 1e-9`` 
 ~1e-14, ~2e-12 at rest under the hold forces, where ddq nearly cancels); v_new to 1e-14 of
 max(1 m/s, |v_ref|) (the 100 kN cases reach tens of m/s), q_new to 1e-14 absolute; and q_new
 is ``pin.integrate(q, v_new dt)`` to the bit.
+
+``leg_space_terms`` (S, S^T M S, S^T g from the same analytic loop Jacobians) against
+``pin.getConstraintsJacobian`` + ``ChainModel.leg_space_terms``: 1e-12 norm-wise relative
+(measured ~1e-15), J S = 0 to round-off, the prismatic rows of S exactly the identity; False
+at singular and non-finite inputs.
 """
 
 from __future__ import annotations
@@ -17,11 +22,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from robot.closed_chain_kernel import (
+    LEG_POINT,
     closed_chain_constants,
     closed_chain_step,
     integrate_free_flyer,
+    leg_space_terms,
 )
 from robot.geometry import StewartGeometry
+from robot.kinematics import pose_to_matrix
 from robot.nominal import NominalModel
 from robot.pin_model import ChainModel
 from robot.plant import StewartPlant
@@ -315,3 +323,107 @@ def test_constants_refuse_another_tree():
 
     with pytest.raises(ValueError, match="not the Stewart tree"):
         closed_chain_constants(Other())
+
+
+# -- leg_space_terms: S, S^T M S, S^T g from the analytic loop Jacobians ----------------------
+
+TERMS_REL = 1e-12  # against the Pinocchio-Jacobian path, norm-wise relative (measured ~1e-15)
+
+
+def _terms(setup, q, M=None, g=None, consts=None):
+    """(ok, S, inertia, gravity) from crba + computeGeneralizedGravity + the kernel."""
+    model = setup.chain.model
+    M = pin.crba(model, setup.data, q).copy() if M is None else M
+    g = pin.computeGeneralizedGravity(model, setup.data, q).copy() if g is None else g
+    (consts,) = setup.consts if consts is None else consts
+    S, inertia, gravity = np.empty((24, 6)), np.empty((6, 6)), np.empty(6)
+    ok = leg_space_terms(q, M, g, consts, S, inertia, gravity)
+    return ok, S, inertia, gravity
+
+
+def _random_pose(setup, rng, mm=5.0, deg=3.0):
+    """A pose a few mm / degrees from home, as (p, R) (pose_to_matrix: R = Rz Ry Rx)."""
+    offset = np.concatenate([rng.uniform(-mm, mm, 3) * 1e-3, np.radians(rng.uniform(-deg, deg, 3))])
+    p, R = pose_to_matrix(offset)
+    return setup.geometry.home_position + p, R
+
+
+def test_leg_space_terms_equal_the_pinocchio_jacobian_path(setup):
+    """S, S^T M S and S^T g against pin.getConstraintsJacobian + ChainModel.leg_space_terms
+    (what NominalModel did before) at 40 poses near home and 4 farther out; J S = 0 with
+    Pinocchio's Jacobian, the prismatic rows of S exactly the identity, the inertia exactly
+    symmetric."""
+    rng = np.random.default_rng(9)
+    c = setup.chain
+    poses = [_random_pose(setup, rng) for _ in range(40)]
+    poses += [_random_pose(setup, rng, mm=40.0, deg=8.0) for _ in range(4)]
+    worst = np.zeros(4)
+    for p, R in poses:
+        q = c.configuration(p, R)
+        M = pin.crba(c.model, setup.data, q).copy()
+        g = pin.computeGeneralizedGravity(c.model, setup.data, q).copy()
+        jc = c.constraint_jacobian(q)
+        S_r, inertia_r, gravity_r = c.leg_space_terms(jc, M, g)
+        ok, S, inertia, gravity = _terms(setup, q, M, g)
+        assert ok
+        errs = (
+            _rel(S, S_r),
+            _rel(inertia, inertia_r),
+            _rel(gravity, gravity_r),
+            float(np.abs(jc @ S).max() / (np.abs(jc).max() * np.abs(S).max())),
+        )
+        assert max(errs[:3]) <= TERMS_REL, errs
+        assert errs[3] <= 1e-14, errs
+        # the same element-wise, against each array's largest entry
+        for x, ref in ((S, S_r), (inertia, inertia_r), (gravity, gravity_r)):
+            assert np.abs(x - ref).max() <= TERMS_REL * np.abs(ref).max()
+        assert np.array_equal(S[c.idx.prismatic_v], np.eye(6))
+        assert np.array_equal(inertia, inertia.T)
+        worst = np.maximum(worst, errs)
+    assert np.all(worst[:3] <= TERMS_REL)
+
+
+def test_leg_space_terms_do_not_read_the_lower_triangle_of_M(setup):
+    rng = np.random.default_rng(10)
+    q = setup.chain.configuration(*_random_pose(setup, rng))
+    M = pin.crba(setup.chain.model, setup.data, q).copy()
+    clean = _terms(setup, q, M=M.copy())
+    M[np.tril_indices(24, -1)] = np.nan
+    stale = _terms(setup, q, M=M)
+    assert clean[0] and stale[0]
+    for a, b in zip(clean[1:], stale[1:], strict=True):
+        assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("where", ["q", "M", "g", "g_inf"])
+def test_leg_space_terms_non_finite_input_returns_false(setup, where):
+    q = setup.rest[0].copy()
+    M = pin.crba(setup.chain.model, setup.data, q).copy()
+    g = pin.computeGeneralizedGravity(setup.chain.model, setup.data, q).copy()
+    if where == "q":
+        q[4] = np.nan
+    elif where == "M":
+        M[3, 4] = np.nan  # a leg block's upper triangle
+    elif where == "g":
+        g[20] = np.nan
+    else:
+        g[1] = np.inf
+    assert not _terms(setup, q, M=M, g=g)[0]
+
+
+@pytest.mark.parametrize("kind", ["gimbal_lock", "coincident_points", "zero_points"])
+def test_leg_space_terms_singular_configuration_returns_false(setup, kind):
+    """A leg's L_i singular: leg 0's universal joint at gimbal lock (RY at 90 degrees, its RX
+    column of L vanishes to ~1e-17: the column-scaled determinant test alone accepts it). A
+    singular: all six platform points made one (A of rank 3; to round-off) or the origin (A's
+    angular columns exactly zero)."""
+    q = setup.rest[0].copy()
+    (consts,) = setup.consts
+    consts = consts.copy()
+    if kind == "gimbal_lock":
+        q[1] = np.pi / 2
+    elif kind == "coincident_points":
+        consts[:6, LEG_POINT : LEG_POINT + 3] = consts[0, LEG_POINT : LEG_POINT + 3]
+    else:
+        consts[:6, LEG_POINT : LEG_POINT + 3] = 0.0
+    assert not _terms(setup, q, consts=(consts,))[0]

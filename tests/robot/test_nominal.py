@@ -6,6 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from robot.closed_chain_kernel import LEG_POINT
 from robot.errors import RobotError
 from robot.geometry import StewartGeometry
 from robot.kinematics import (
@@ -201,3 +202,33 @@ def test_a_bad_pose_is_refused_and_the_cache_kept(bad):
         model.leg_dynamics(p, R)
     assert model.leg_dynamics(GEOMETRY.home_position, np.eye(3)) is good
     model.leg_dynamics(GEOMETRY.home_position, np.eye(3) * (1.0 + 4e-7))  # within 1e-6: fine
+
+
+@pytest.mark.parametrize("pose", POSES)
+def test_terms_equal_the_pinocchio_jacobian_path(pose, nominal):
+    """The cached (q, S, dynamics) from the analytic-Jacobian kernel against Pinocchio's loop
+    Jacobian + ChainModel.leg_space_terms (the path _evaluate had), 1e-12 relative."""
+    chain = nominal.chain
+    p, R = pose_to_matrix(pose)
+    q, S, dyn = nominal._evaluate(p, R)
+    assert np.array_equal(q, chain.configuration(p, R))
+    data = chain.model.createData()
+    M = pin.crba(chain.model, data, q)
+    g = pin.computeGeneralizedGravity(chain.model, data, q)
+    S_r, inertia_r, gravity_r = chain.leg_space_terms(chain.constraint_jacobian(q), M, g)
+    for x, ref in ((S, S_r), (dyn.inertia, inertia_r), (dyn.gravity_forces, gravity_r)):
+        assert np.linalg.norm(x - ref) <= 1e-12 * np.linalg.norm(ref)
+
+
+def test_a_singular_configuration_is_refused_and_the_cache_kept():
+    """The kernel's False (here: constants whose six platform points coincide, so the leg
+    rates do not determine the platform twist) is RobotError; the cached terms are kept."""
+    model = NominalModel(GEOMETRY)
+    p, R = GEOMETRY.home_position.copy(), np.eye(3)
+    good = model.leg_dynamics(p, R)
+    consts = model._consts.copy()
+    model._consts[:6, LEG_POINT : LEG_POINT + 3] = 0.0  # every platform point at the origin
+    with pytest.raises(RobotError, match="singular closed-chain configuration"):
+        model.leg_dynamics(p + 1e-3, R)
+    model._consts[:] = consts
+    assert model.leg_dynamics(p, R) is good
