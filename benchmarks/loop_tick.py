@@ -1,12 +1,13 @@
 """Cost of one 5 ms ``DockingLoop.tick()`` in the docking scenario, and of a whole docking run.
 
-Run: ``python benchmarks/loop_tick.py [--ticks 2000] [--repeats 3] [--no-run]``
+Run: ``python benchmarks/loop_tick.py [--ticks 2000] [--repeats 3] [--runs 7] [--no-run]``
 
 Prints the median wall time of one tick during the approach (no contact, 0.5-3.5 s of sim) and
 during contact (pins in the holes, from 9 s of sim), each the median over ``--repeats`` runs of
-``--ticks`` ticks, and the simulated seconds per wall second of a full default docking run
-(``app.experiments.docking.simulate``). The target is 20 sim s per wall s (<= 250 us per tick).
-The machine is shared: expect noise, compare medians of several runs.
+``--ticks`` ticks, and the simulated seconds per wall second of ``--runs`` full default docking
+runs (``app.experiments.docking.simulate``) with their median. The target is 20 sim s per wall
+s (<= 250 us per tick). The machine is shared: whole runs on it vary by +-20 % from minute to
+minute, so trust the median of several runs, and compare code by ratios measured in one run.
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ def tick_cost(t_start: float, ticks: int, repeats: int) -> tuple[float, str, str
     return float(np.median(medians)), phase0, loop.phase.value
 
 
-def main(ticks: int = 2000, repeats: int = 3, run: bool = True) -> None:
+def main(ticks: int = 2000, repeats: int = 3, runs: int = 7) -> None:
     print(f"DockingLoop.tick() (5 ms, 5 plant substeps), median of {repeats} x {ticks} ticks")
     for label, t_start, n in (("approach", 0.5, min(ticks, 600)), ("contact", 9.0, ticks)):
         us, a, b = tick_cost(t_start, n, repeats)
@@ -56,22 +57,26 @@ def main(ticks: int = 2000, repeats: int = 3, run: bool = True) -> None:
             f"  {label:<9} t0 = {t_start:4.1f} s ({a} -> {b}): {us:7.1f} us per tick"
             f"  ({CONTROL_DT * 1e6 / us:5.1f} sim s / wall s)"
         )
-    if run:
+    if runs:
         from app.experiments.docking import simulate
 
-        summary = simulate(progress=False)[0]
-        print(
-            f"  full docking run: {summary['sim_time_s']:.2f} s sim in "
-            f"{summary['wall_time_s']:.2f} s wall = "
-            f"{summary['sim_seconds_per_wall_second']:.2f} sim s / wall s "
-            f"(docked {summary['docked']}, final phase {summary['final_phase']})"
-        )
+        rates = []
+        for _ in range(runs):
+            summary = simulate(progress=False)[0]
+            rates.append(summary["sim_seconds_per_wall_second"])
+            print(
+                f"  full docking run: {summary['sim_time_s']:.2f} s sim in "
+                f"{summary['wall_time_s']:.2f} s wall = {rates[-1]:.2f} sim s / wall s "
+                f"(docked {summary['docked']}, final phase {summary['final_phase']})"
+            )
+        print(f"  median of {runs} full runs: {float(np.median(rates)):.2f} sim s / wall s")
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ticks", type=int, default=2000)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--no-run", action="store_true", help="skip the full docking run")
+    parser.add_argument("--runs", type=int, default=7, help="full docking runs (median)")
+    parser.add_argument("--no-run", action="store_true", help="skip the full docking runs")
     args = parser.parse_args()
-    main(args.ticks, args.repeats, not args.no_run)
+    main(args.ticks, args.repeats, 0 if args.no_run else args.runs)
