@@ -70,7 +70,7 @@ NQ, NV, NC = 25, 24, 18  # configuration, velocity and constraint sizes
 FF = 18  # first q and v index of the free-flyer
 _EPS = float(np.finfo(float).eps)
 _TS_PREC = _EPS**0.25  # TaylorSeriesExpansion<double>::precision<3>()
-COND_MAX = 1e12  # leg_space_terms: largest Frobenius condition number of L_i and A
+COND_MAX = 1e12  # largest Frobenius condition number of a leg block L_i (and of A)
 
 # layout of the constants array (7, LEG_WIDTH): rows 0..5 legs, row 6 the platform
 LEG_RX_R, LEG_RX_P = 0, 9  # RX joint placement: rotation (row major), translation [m]
@@ -320,6 +320,21 @@ def _inverse3(A: np.ndarray, o: int, out: np.ndarray) -> bool:
 
 
 @njit(cache=True, nogil=True)
+def _leg_inverse(L: np.ndarray, o: int, Li: np.ndarray) -> bool:
+    """Li[o:o+3] = the inverse of the leg block L[o:o+3]; False if it is singular or its
+    Frobenius condition number |L| |L^-1| exceeds COND_MAX (also NaN): a leg at its universal
+    joint's gimbal lock passes the determinant test but not this one."""
+    if not _inverse3(L, o, Li):
+        return False
+    nl = ni = 0.0
+    for r in range(o, o + 3):
+        for k in range(3):
+            nl += L[r, k] * L[r, k]
+            ni += Li[r, k] * Li[r, k]
+    return nl * ni <= COND_MAX * COND_MAX
+
+
+@njit(cache=True, nogil=True)
 def _platform_pose(q: np.ndarray, P: np.ndarray, R: np.ndarray, pP: np.ndarray) -> None:
     """Fill the platform's world rotation R = R0 R(quat) (Eigen's formula, as the free-flyer)
     and origin pP = p0 + R0 xyz from q's free-flyer; ``P``: the platform row of the constants."""
@@ -365,7 +380,8 @@ def closed_chain_step(
         consts: (7, LEG_WIDTH), from :func:`closed_chain_constants`.
         dt: step [s].
 
-    Returns False (the outputs then meaningless) if a leg Jacobian is singular, the platform's
+    Returns False (the outputs then meaningless) if a leg Jacobian is singular or conditioned
+    beyond COND_MAX (a universal joint at gimbal lock), the platform's
     Schur complement is not positive definite, or anything computed is not finite.
     """
     buf = np.empty(NC * 6 + 2 * NC * 3 + 36 + 36 + NC + 6 + 9 + 3 + NV)
@@ -405,7 +421,7 @@ def closed_chain_step(
             A[c, a] = M[FF + a, FF + c]  # lower triangle from crba's upper one
     for i in range(N_LEGS):
         o = 3 * i
-        if not _inverse3(L, o, Li):
+        if not _leg_inverse(L, o, Li):
             return False
         r0, r1, r2 = rhs[o], rhs[o + 1], rhs[o + 2]
         for k in range(3):
@@ -570,14 +586,7 @@ def leg_space_terms(
     for i in range(N_LEGS):
         o = 3 * i
         _leg_loop(q, zero, consts[i], R, pP, zero[:3], zero[3:6], 0.0, 0.0, o, T, L, X, rhs)
-        if not _inverse3(L, o, Li):
-            return False
-        nl = ni = 0.0
-        for r in range(o, o + 3):
-            for k in range(3):
-                nl += L[r, k] * L[r, k]
-                ni += Li[r, k] * Li[r, k]
-        if not nl * ni <= COND_MAX * COND_MAX:  # also NaN
+        if not _leg_inverse(L, o, Li):
             return False
         for a in range(6):
             j0, j1, j2 = X[o, a], X[o + 1, a], X[o + 2, a]

@@ -296,6 +296,20 @@ def test_indefinite_mass_returns_false(setup):
     assert not ok
 
 
+def test_gimbal_lock_returns_false(setup):
+    """Leg 0's universal joint at gimbal lock (RY at 90 degrees): its loop block L_0 is
+    singular to round-off, which the determinant test alone accepts (~1e-17 column); the
+    step refuses it instead of returning accelerations of ~1e16, and one degree away it
+    still steps."""
+    q, v = (a.copy() for a in setup.rest)
+    q[1] = np.pi / 2
+    ok, *_ = setup.kernel(q, v, setup.hold_tau)
+    assert not ok
+    q[1] = np.pi / 2 - np.radians(1.0)
+    ok, ddq, *_ = setup.kernel(q, v, setup.hold_tau)
+    assert ok and np.all(np.isfinite(ddq))
+
+
 def test_argument_kinds(setup):
     """Read-only q and v (a state's), and data.M / data.nle as Pinocchio's own (column-major)
     views instead of the arrays crba / nonLinearEffects return: the same result to the bit."""
