@@ -38,7 +38,7 @@ class InjectionLimits:
 
 def _validate_wrench(wrench, limits: InjectionLimits) -> np.ndarray:
     try:
-        w = np.asarray(wrench, dtype=float).reshape(-1)
+        w = np.array(wrench, dtype=float).reshape(-1)  # a copy: the caller keeps theirs
     except (TypeError, ValueError) as exc:
         raise InjectionError(f"wrench must be 6 numbers: {exc}") from None
     if w.shape != (6,):
@@ -52,11 +52,21 @@ def _validate_wrench(wrench, limits: InjectionLimits) -> np.ndarray:
     return w
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """``a`` itself if already read-only, else a read-only copy."""
+    if not a.flags.writeable:
+        return a
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
 class _Ramp:
     """Linear segment from ``start`` to ``end`` over [t0, t0 + duration]."""
 
     def __init__(self, start: np.ndarray, end: np.ndarray, t0: float, duration: float):
-        self.start, self.end, self.t0, self.duration = start, end, t0, duration
+        self.start, self.end = _read_only(start), _read_only(end)  # handed out, never changed
+        self.t0, self.duration = t0, duration
 
     def value(self, t: float) -> np.ndarray:
         if self.duration <= 0.0 or t >= self.t0 + self.duration:

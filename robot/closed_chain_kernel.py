@@ -1,7 +1,8 @@
 """Compiled (numba) closed-chain step of :class:`robot.plant.StewartPlant`: what
 ``pin.constraintDynamics`` + ``advance_velocity`` + ``pin.integrate`` do, for this one tree.
 
-Pinocchio still computes the joint-space mass matrix M (``pin.crba``: upper triangle only) and
+Pinocchio still computes the joint-space mass matrix M (``pin.crba``; only its upper triangle is
+read, which is all Pinocchio's C++ crba guarantees) and
 the bias forces nle = C(q, v) v - g(q) (``pin.nonLinearEffects``); :func:`closed_chain_step`
 does the rest in one call, from the analytic kinematics of the tree:
 
@@ -53,7 +54,9 @@ so the velocity basis S (v = S ldot) has platform rows A^-1 and leg rows -L_i^-1
 and S^T M S, S^T g follow by M's diagonal blocks.
 
 Units: m, rad, s, kg, N. tests/robot/test_closed_chain_kernel.py checks the kernels against
-Pinocchio (ddq, lambda to ~1e-14 relative; S, S^T M S, S^T g to ~1e-15);
+Pinocchio (lambda to ~1e-14 relative; ddq to ~1e-12 m/s^2 absolute, one rounding of the loops'
+position error times Kp, ~1e-14 of the unconstrained acceleration; S, S^T M S, S^T g to
+~1e-15);
 benchmarks/closed_chain_step.py and benchmarks/nominal_terms.py time both paths.
 """
 
@@ -375,7 +378,7 @@ def closed_chain_step(
     Args:
         q, v, tau: configuration (25,), velocity (24,), generalized forces (24,).
         M: ``pin.crba``'s mass matrix (24, 24); only its diagonal blocks' upper triangles are
-            read (crba leaves the lower triangle stale).
+            read (all that Pinocchio's C++ crba fills; the Python binding's copy is symmetric).
         nle: ``pin.nonLinearEffects`` (24,).
         consts: (7, LEG_WIDTH), from :func:`closed_chain_constants`.
         dt: step [s].

@@ -6,8 +6,9 @@ of ``pin.constraintDynamics`` (``ProximalSettings(1e-12, 0, 1)``, Baumgarte stab
 semi-implicit Euler: ``v += a dt; q = integrate(q, v dt)``. Pinocchio computes the mass matrix
 and the bias forces (``pin.crba``, ``pin.nonLinearEffects``); the loops' Jacobian and drift, the
 solve and the integration are one compiled call for this tree
-(robot/closed_chain_kernel.py, the same results as ``constraintDynamics`` + ``integrate`` to
-~1e-14, tests/robot/test_closed_chain_kernel.py), ~7 us a step against ~13 us.
+(robot/closed_chain_kernel.py: the constraint forces of ``constraintDynamics`` to ~1e-14, its
+accelerations to ~1e-12 m/s^2 and ``integrate``'s q to the bit,
+tests/robot/test_closed_chain_kernel.py), ~7 us a step against ~13 us.
 
 Per step the generalised force on each prismatic joint is the actuator force (saturated at the
 force limit) + leg friction + end-stop force; the external wrench (what the environment exerts
@@ -453,10 +454,11 @@ class StewartPlant:
         """(q_new, v_new, ddq, lambda) of one step from (q, v) under ``tau``: Pinocchio's mass
         matrix and bias forces (``pin.crba``, ``pin.nonLinearEffects``), then one compiled
         call (:func:`robot.closed_chain_kernel.closed_chain_step`) for the closed-chain
-        acceleration and constraint forces (what ``pin.constraintDynamics`` gives, to ~1e-14),
+        acceleration and constraint forces (what ``pin.constraintDynamics`` gives, to round-off),
         v_new = v + ddq dt and q_new = q (+) v_new dt (``pin.integrate``, bit for bit).
         PlantDivergedError, reporting step ``count``'s start time, if the new state is not
-        finite (or a leg's loop Jacobian is singular)."""
+        finite or the closed chain is singular there (a leg's loop block, the platform's
+        reduced mass matrix)."""
         model, data = self._chain.model, self._chain.data
         M = pin.crba(model, data, q)
         nle = pin.nonLinearEffects(model, data, q, v)
@@ -466,12 +468,14 @@ class StewartPlant:
             q, v, tau, M, nle, self._closed_chain, self._dt, q_new, v_new, ddq, lam
         ):
             t = count * self._dt
-            raise PlantDivergedError(f"plant state went non-finite at t = {t:.4f} s")
+            raise PlantDivergedError(
+                f"plant state went non-finite (or the closed chain singular) at t = {t:.4f} s"
+            )
         return q_new, v_new, ddq, lam
 
     def _commit(self, count, q, v, prev_q, prev_v, ddq, legs, stops, wrench, lam) -> None:
         """Make the state after step ``count`` (arrays made read-only; ``lam`` the step's
-        constraint forces, a copy of Pinocchio's ``data.lambda_c``), with the loop-closure
+        constraint forces, in ``data.lambda_c``'s convention), with the loop-closure
         check on its steps."""
         for a in (q, v, prev_q, prev_v, ddq, legs, stops, wrench, lam):  # prev_q: batched
             a.setflags(write=False)

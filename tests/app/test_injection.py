@@ -98,3 +98,19 @@ def test_the_steady_wrench_is_shared_read_only():
     with pytest.raises(ValueError):
         inj.wrenches([2.0, 2.001])[0, 0] = 1.0
     np.testing.assert_array_equal(inj.wrench(3.0), W)
+
+
+def test_a_callers_array_changed_later_changes_nothing():
+    """The injector keeps copies: a wrench array the caller changes in place after apply or
+    drag does not reach the applied (or cached) wrench."""
+    inj = WrenchInjector()
+    mine, pull = W.copy(), 0.5 * W
+    inj.apply("step", mine, t=0.0)
+    inj.drag(pull, t=0.0)
+    expected = inj.wrench(1.0).copy()
+    mine[:] = 99.0
+    pull[:] = -7.0
+    np.testing.assert_array_equal(inj.wrench(1.0), expected)
+    np.testing.assert_array_equal(inj.wrench(2.0), 1.5 * W)
+    with pytest.raises(ValueError):
+        inj.test_wrench(2.0)[0] = 1.0

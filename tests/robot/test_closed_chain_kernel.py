@@ -3,10 +3,12 @@
 loops' closure (consistent and inconsistent velocities, large leg forces) and with the loops
 slightly open (Baumgarte position and velocity terms active).
 
-Agreement: ddq and lambda norm-wise relative, ``|x - x_ref| / |x_ref| <= 1e-9`` (measured
-~1e-14, ~2e-12 at rest under the hold forces, where ddq nearly cancels); v_new to 1e-14 of
-max(1 m/s, |v_ref|) (the 100 kN cases reach tens of m/s), q_new to 1e-14 absolute; and q_new
-is ``pin.integrate(q, v_new dt)`` to the bit.
+Agreement: ddq to 1e-12 of the larger of |ddq_ref| and the unconstrained |M^-1 (tau - nle)|
+(the loops' position error differs from Pinocchio's by one rounding of ~1 m coordinates, which
+Kp = 1e4 turns into ~1e-12 m/s^2: at rest under the hold forces ddq nearly cancels and its own
+relative error is ~2e-12, while on that scale it is ~1e-14); lambda norm-wise relative to 1e-12
+(measured ~1e-14); v_new to 1e-14 of max(1 m/s, |v_ref|) (the 100 kN cases reach tens of m/s),
+q_new to 1e-14 absolute; and q_new is ``pin.integrate(q, v_new dt)`` to the bit.
 
 ``leg_space_terms`` (S, S^T M S, S^T g from the same analytic loop Jacobians) against
 ``pin.getConstraintsJacobian`` + ``ChainModel.leg_space_terms``: 1e-12 norm-wise relative
@@ -35,7 +37,8 @@ from robot.pin_model import ChainModel
 from robot.plant import StewartPlant
 from robot.plant_params import SimulationParams, TruePlantParams
 
-REL = 1e-9  # ddq, lambda: norm-wise relative
+REL = 1e-9  # norm-wise relative: the mutation tests' scale (a dropped term is far above it)
+TIGHT = 1e-12  # _check: ddq on its scale (see the module docstring), lambda relative
 ABS = 1e-14  # q_new: absolute; v_new: relative to max(1 m/s, |v_ref|)
 OPEN = 1e-5  # loop opening of the "slightly open" states [m]
 
@@ -100,13 +103,16 @@ def _check(setup, q, v, tau) -> tuple[float, float, float, float]:
     ddq_r, lam_r, v_r, q_r = setup.reference(q, v, tau)
     ok, ddq, lam, v_new, q_new = setup.kernel(q, v, tau)
     assert ok
+    M = pin.crba(setup.chain.model, setup.data, q)
+    nle = pin.nonLinearEffects(setup.chain.model, setup.data, q, v)
+    scale = max(np.linalg.norm(ddq_r), np.linalg.norm(np.linalg.solve(M, tau - nle)))
     errs = (
-        _rel(ddq, ddq_r),
+        float(np.linalg.norm(ddq - ddq_r) / scale),
         _rel(lam, lam_r),
         float(np.abs(v_new - v_r).max()),
         float(np.abs(q_new - q_r).max()),
     )
-    assert errs[0] <= REL and errs[1] <= REL, errs
+    assert errs[0] <= TIGHT and errs[1] <= TIGHT, errs
     errs = (*errs[:2], errs[2] / max(1.0, float(np.abs(v_r).max())), errs[3])
     assert errs[2] <= ABS and errs[3] <= ABS, errs
     # the integration itself is Pinocchio's to the bit
