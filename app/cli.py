@@ -109,8 +109,8 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     script = BENCH_DIR / f"{args.name.replace('-', '_')}.py"
-    if not script.is_file():
-        names = sorted(p.stem for p in BENCH_DIR.glob("*.py"))
+    if args.name.startswith("_") or not script.is_file():
+        names = sorted(p.stem for p in BENCH_DIR.glob("*.py") if not p.stem.startswith("_"))
         print(f"unknown benchmark {args.name!r}; one of: {', '.join(names)}", file=sys.stderr)
         return 2
     sys.argv = [str(script), *args.rest]

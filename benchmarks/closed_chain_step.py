@@ -16,11 +16,15 @@ from __future__ import annotations
 
 import argparse
 import math
-import timeit
+import sys
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 from numba import njit
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _interleaved import report
 
 from robot.closed_chain_kernel import closed_chain_constants, closed_chain_step
 from robot.nominal import NominalModel
@@ -117,20 +121,7 @@ def main(n: int, rounds: int) -> None:
         "   (B: crba + nonLinearEffects only)": pin_only,
         "   (B: closed_chain_step only)": kernel_only,
     }
-    times = {name: [] for name in cases}
-    for _ in range(rounds):  # interleaved: A, B, ... in every round
-        for name, fn in cases.items():
-            times[name] += timeit.repeat(fn, number=n, repeat=1)
-    print(f"per call [us], {rounds} rounds x {n} calls: median  min")
-    stats = {}
-    for name, t in times.items():
-        per = np.array(t) / n * 1e6
-        stats[name] = (float(np.median(per)), float(per.min()))
-        print(f"  {name:54s} {stats[name][0]:6.2f} {stats[name][1]:6.2f}")
-    (a_med, a_min), (b_med, b_min) = list(stats.values())[:2]
-    print(
-        f"  B / A: median {b_med / a_med:.2f} (A/B {a_med / b_med:.2f}x), min {b_min / a_min:.2f}"
-    )
+    report(cases, n, rounds)
 
 
 if __name__ == "__main__":
