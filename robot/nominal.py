@@ -19,8 +19,9 @@ and no friction (what both controllers are told, DESIGN.md section 5):
 Cost (this shared 2-core machine, benchmarks/nominal_terms.py): gravity + inertia together
 ~12 us (minimum; median ~16 us) per new pose (the compiled IK configuration; Pinocchio's
 ``crba`` and gravity; S and its products from the loops' analytic Jacobians,
-:func:`robot.closed_chain_kernel.leg_space_terms`), against ~19 us (median ~27 us) with
-Pinocchio's loop Jacobian and an 18 x 18 solve; a repeated call at the same pose hits a
+:func:`robot.closed_chain_kernel.leg_space_terms`), against ~27 us (median) with Pinocchio's
+loop Jacobian and the compiled 18 x 18 solve it replaced (~46 us with the numpy solve the
+tests compare with); a repeated call at the same pose hits a
 one-entry cache (exact match, or within ``cache_tolerance`` [m, and rotation-matrix entries]
 if set), ~2 us; ``bias_leg_forces`` ~85 us.
 """

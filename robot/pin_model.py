@@ -25,7 +25,6 @@ from robot.geometry import StewartGeometry
 from robot.kinematics import jacobian
 from robot.plant_kernel import close_loops as _close_loops_kernel
 from robot.plant_kernel import configuration as _configuration_kernel
-from robot.plant_kernel import leg_space_terms as _leg_space_terms
 from robot.plant_params import PayloadSpec
 from robot.urdf import build_urdf, urdf_path
 
@@ -133,10 +132,6 @@ class ChainModel:
         self._passive_v = np.setdiff1d(np.arange(model.nv), self.idx.prismatic_v)
         self._n_passive = len(self._passive_v)
         self._passive_first = np.concatenate((self._passive_v, self.idx.prismatic_v))
-        self._leg_columns = (
-            self._passive_v.astype(np.int64),
-            np.asarray(self.idx.prismatic_v, dtype=np.int64),
-        )
         self._u1_q, self._u2_q = _index(self.idx.u1_v), _index(self.idx.u2_v)
         self._prismatic_q = _index(self.idx.prismatic_q)
         placement, inverse = self._platform_placement, self._platform_placement_inv
@@ -253,20 +248,6 @@ class ChainModel:
         S = self._basis_template.copy()
         S[self._passive_v] = -x
         return S
-
-    def leg_space_terms(self, jc: np.ndarray, M: np.ndarray, nle: np.ndarray):
-        """(S (24, 6), S^T M S (6, 6), S^T nle (6,)) from the loops' Jacobian ``jc`` (18, 24),
-        compiled (:func:`robot.plant_kernel.leg_space_terms`; S as :meth:`basis_from_jacobian`).
-        RobotError at a singular configuration."""
-        nv = self.model.nv
-        S, inertia, gravity = np.empty((nv, N_LEGS)), np.empty((N_LEGS, N_LEGS)), np.empty(N_LEGS)
-        try:
-            _leg_space_terms(jc, M, nle, *self._leg_columns, S, inertia, gravity)
-        except np.linalg.LinAlgError:
-            raise RobotError(
-                "singular closed-chain configuration: passive joints undetermined"
-            ) from None
-        return S, inertia, gravity
 
     def twist_to_velocity(self, q: np.ndarray, v_origin, w) -> np.ndarray:
         """Full v (24,) consistent with the loops for the platform twist (world axes) at q."""

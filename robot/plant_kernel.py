@@ -370,60 +370,11 @@ def configuration(
     rotation_quaternion(Rf, out, ff_q + 3)
 
 
-@njit(cache=True, nogil=True)
-def leg_space_terms(
-    jc: np.ndarray,
-    M: np.ndarray,
-    nle: np.ndarray,
-    passive_v: np.ndarray,
-    prismatic_v: np.ndarray,
-    S: np.ndarray,
-    inertia: np.ndarray,
-    gravity: np.ndarray,
-) -> None:
-    """The leg-space basis S (nv, 6) of the loops' Jacobian ``jc`` (rows: loop constraints;
-    the prismatic rows of S the identity, the passive ones solving Jc S = 0), then
-    ``inertia`` = S^T M S (6, 6) and ``gravity`` = S^T nle (6,), with M read from its upper
-    triangle only (what ``pin.crba`` fills). numpy's LinAlgError if the passive joints are
-    undetermined (singular configuration)."""
-    n_p, n_l = passive_v.shape[0], prismatic_v.shape[0]
-    A = np.empty((jc.shape[0], n_p))
-    B = np.empty((jc.shape[0], n_l))
-    for r in range(jc.shape[0]):
-        for c in range(n_p):
-            A[r, c] = jc[r, passive_v[c]]
-        for c in range(n_l):
-            B[r, c] = -jc[r, prismatic_v[c]]
-    X = np.linalg.solve(A, B)  # raises numpy's LinAlgError when A is singular
-    S[:] = 0.0
-    for c in range(n_l):
-        S[prismatic_v[c], c] = 1.0
-        for r in range(n_p):
-            S[passive_v[r], c] = X[r, c]
-    nv = M.shape[0]
-    full = np.empty((nv, nv))  # M from its upper triangle
-    for r in range(nv):
-        for k in range(r, nv):
-            full[r, k] = full[k, r] = M[r, k]
-    MS = full @ S
-    for a in range(n_l):
-        for c in range(n_l):
-            acc = 0.0
-            for k in range(nv):
-                acc += S[k, a] * MS[k, c]
-            inertia[a, c] = acc
-        acc = 0.0
-        for k in range(nv):
-            acc += S[k, a] * nle[k]
-        gravity[a] = acc
-
-
 __all__ = [
     "close_loops",
     "configuration",
     "generalized_forces",
     "leg_joints",
-    "leg_space_terms",
     "load_wrench",
     "platform_rotation",
     "quaternion_matrix",

@@ -11,7 +11,7 @@ relative error is ~2e-12, while on that scale it is ~1e-14); lambda norm-wise re
 q_new to 1e-14 absolute; and q_new is ``pin.integrate(q, v_new dt)`` to the bit.
 
 ``leg_space_terms`` (S, S^T M S, S^T g from the same analytic loop Jacobians) against
-``pin.getConstraintsJacobian`` + ``ChainModel.leg_space_terms``: 1e-12 norm-wise relative
+``pin.getConstraintsJacobian``, S solved from it and numpy products: 1e-12 norm-wise relative
 (measured ~1e-15), J S = 0 to round-off, the prismatic rows of S exactly the identity; False
 at singular and non-finite inputs.
 """
@@ -369,10 +369,10 @@ def _random_pose(setup, rng, mm=5.0, deg=3.0):
 
 
 def test_leg_space_terms_equal_the_pinocchio_jacobian_path(setup):
-    """S, S^T M S and S^T g against pin.getConstraintsJacobian + ChainModel.leg_space_terms
-    (what NominalModel did before) at 40 poses near home and 4 farther out; J S = 0 with
-    Pinocchio's Jacobian, the prismatic rows of S exactly the identity, the inertia exactly
-    symmetric."""
+    """S, S^T M S and S^T g against pin.getConstraintsJacobian, S solved from it
+    (ChainModel.basis_from_jacobian) and numpy products at 40 poses near home and 4 farther
+    out; J S = 0 with Pinocchio's Jacobian, the prismatic rows of S exactly the identity, the
+    inertia exactly symmetric."""
     rng = np.random.default_rng(9)
     c = setup.chain
     poses = [_random_pose(setup, rng) for _ in range(40)]
@@ -383,7 +383,9 @@ def test_leg_space_terms_equal_the_pinocchio_jacobian_path(setup):
         M = pin.crba(c.model, setup.data, q).copy()
         g = pin.computeGeneralizedGravity(c.model, setup.data, q).copy()
         jc = c.constraint_jacobian(q)
-        S_r, inertia_r, gravity_r = c.leg_space_terms(jc, M, g)
+        S_r = c.basis_from_jacobian(jc)
+        M_full = np.triu(M) + np.triu(M, 1).T
+        inertia_r, gravity_r = S_r.T @ M_full @ S_r, S_r.T @ g
         ok, S, inertia, gravity = _terms(setup, q, M, g)
         assert ok
         errs = (

@@ -207,7 +207,8 @@ def test_a_bad_pose_is_refused_and_the_cache_kept(bad):
 @pytest.mark.parametrize("pose", POSES)
 def test_terms_equal_the_pinocchio_jacobian_path(pose, nominal):
     """The cached (q, S, dynamics) from the analytic-Jacobian kernel against Pinocchio's loop
-    Jacobian + ChainModel.leg_space_terms (the path _evaluate had), 1e-12 relative."""
+    Jacobian, S solved from it (ChainModel.basis_from_jacobian) and numpy products, 1e-12
+    relative."""
     chain = nominal.chain
     p, R = pose_to_matrix(pose)
     q, S, dyn = nominal._evaluate(p, R)
@@ -215,7 +216,9 @@ def test_terms_equal_the_pinocchio_jacobian_path(pose, nominal):
     data = chain.model.createData()
     M = pin.crba(chain.model, data, q)
     g = pin.computeGeneralizedGravity(chain.model, data, q)
-    S_r, inertia_r, gravity_r = chain.leg_space_terms(chain.constraint_jacobian(q), M, g)
+    S_r = chain.basis_from_jacobian(chain.constraint_jacobian(q))  # LAPACK solve of Jc S = 0
+    M_full = np.triu(M) + np.triu(M, 1).T
+    inertia_r, gravity_r = S_r.T @ M_full @ S_r, S_r.T @ g
     for x, ref in ((S, S_r), (dyn.inertia, inertia_r), (dyn.gravity_forces, gravity_r)):
         assert np.linalg.norm(x - ref) <= 1e-12 * np.linalg.norm(ref)
 
