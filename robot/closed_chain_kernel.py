@@ -68,6 +68,8 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from robot.plant_kernel import quaternion_matrix
+
 N_LEGS = 6
 NQ, NV, NC = 25, 24, 18  # configuration, velocity and constraint sizes
 FF = 18  # first q and v index of the free-flyer
@@ -341,19 +343,12 @@ def _leg_inverse(L: np.ndarray, o: int, Li: np.ndarray) -> bool:
 def _platform_pose(q: np.ndarray, P: np.ndarray, R: np.ndarray, pP: np.ndarray) -> None:
     """Fill the platform's world rotation R = R0 R(quat) (Eigen's formula, as the free-flyer)
     and origin pP = p0 + R0 xyz from q's free-flyer; ``P``: the platform row of the constants."""
-    x, y, z, w = q[FF + 3], q[FF + 4], q[FF + 5], q[FF + 6]
-    tx, ty, tz = 2.0 * x, 2.0 * y, 2.0 * z
-    twx, twy, twz = tx * w, ty * w, tz * w
-    txx, txy, txz = tx * x, ty * x, tz * x
-    tyy, tyz, tzz = ty * y, tz * y, tz * z
-    q00, q01, q02 = 1.0 - (tyy + tzz), txy - twz, txz + twy
-    q10, q11, q12 = txy + twz, 1.0 - (txx + tzz), tyz - twx
-    q20, q21, q22 = txz - twy, tyz + twx, 1.0 - (txx + tyy)
+    Q = quaternion_matrix(q[FF + 3], q[FF + 4], q[FF + 5], q[FF + 6])
     for k in range(3):
         a, b, c = P[PLAT_R + 3 * k], P[PLAT_R + 3 * k + 1], P[PLAT_R + 3 * k + 2]
-        R[k, 0] = a * q00 + b * q10 + c * q20
-        R[k, 1] = a * q01 + b * q11 + c * q21
-        R[k, 2] = a * q02 + b * q12 + c * q22
+        R[k, 0] = a * Q[0, 0] + b * Q[1, 0] + c * Q[2, 0]
+        R[k, 1] = a * Q[0, 1] + b * Q[1, 1] + c * Q[2, 1]
+        R[k, 2] = a * Q[0, 2] + b * Q[1, 2] + c * Q[2, 2]
         pP[k] = P[PLAT_P + k] + (a * q[FF] + b * q[FF + 1] + c * q[FF + 2])
 
 
