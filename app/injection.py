@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -75,6 +76,19 @@ class _Ramp:
         return self.start + s * (self.end - self.start)
 
 
+def _same_key(a: tuple, b: tuple) -> bool:
+    """The ramps by identity (they are replaced, never changed), the rest by value."""
+    return a[0] is b[0] and a[1] is b[1] and a[2:] == b[2:]
+
+
+class _Steady(NamedTuple):
+    """The injected wrench while nothing ramps, keyed by the profiles it was made from."""
+
+    key: tuple  # (test ramp, drag ramp, pulse end, past the pulse)
+    wrench: np.ndarray  # (6,), read-only
+    rows: dict[int, np.ndarray]  # n -> (n, 6) read-only rows, made on first use
+
+
 class WrenchInjector:
     """Sum of the operator's test wrench and the hand-drag spring, as a function of sim time."""
 
@@ -88,8 +102,7 @@ class WrenchInjector:
         self._pulse_end: float | None = None
         self._drag = _Ramp(zero, zero, 0.0, 0.0)
         self.drag_owner: str | None = None
-        # (test, drag, pulse_end, past the pulse, wrench, {n: rows}) while nothing ramps
-        self._steady: tuple | None = None
+        self._steady: _Steady | None = None
 
     def apply(self, profile: str, wrench, t: float, duration: float = 0.0) -> None:
         """Start ``profile`` at sim time ``t`` [s]; raises InjectionError, changing nothing."""
@@ -141,7 +154,7 @@ class WrenchInjector:
         while nothing ramps; always read-only, so the compiled steps see one array kind)."""
         steady = self._steady_over(t, t)
         if steady is not None:
-            return steady[4]
+            return steady.wrench
         w = self.test_wrench(t) + self._drag.value(t)
         w.setflags(write=False)
         return w
@@ -155,15 +168,15 @@ class WrenchInjector:
             rows = np.array([self.wrench(t) for t in times])
             rows.setflags(write=False)
             return rows
-        rows = steady[5].get(len(times))
+        rows = steady.rows.get(len(times))
         if rows is None:
             rows = np.empty((len(times), 6))
-            rows[:] = steady[4]
+            rows[:] = steady.wrench
             rows.setflags(write=False)
-            steady[5][len(times)] = rows
+            steady.rows[len(times)] = rows
         return rows
 
-    def _steady_over(self, first: float, last: float) -> tuple | None:
+    def _steady_over(self, first: float, last: float) -> _Steady | None:
         """The cached steady state if the wrench is constant over [first, last] [s] (no ramp
         running, no pulse ending inside), else None. The profiles are replaced, never
         changed in place, so their identity keys the cache."""
@@ -175,15 +188,9 @@ class WrenchInjector:
         ):
             return None
         past_pulse = pulse_end is not None and first >= pulse_end
-        steady = self._steady
-        if (
-            steady is None
-            or steady[0] is not test
-            or steady[1] is not drag
-            or steady[2] != pulse_end
-            or steady[3] != past_pulse
-        ):
+        key, steady = (test, drag, pulse_end, past_pulse), self._steady
+        if steady is None or not _same_key(steady.key, key):
             value = (np.zeros(6) if past_pulse else test.end) + drag.end
             value.setflags(write=False)
-            steady = self._steady = (test, drag, pulse_end, past_pulse, value, {})
+            steady = self._steady = _Steady(key, value, {})
         return steady
