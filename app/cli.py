@@ -56,6 +56,13 @@ def _cmd_console(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    from app.console.access import check_token
+
+    try:
+        check_token(token)  # before the server binds its port
+    except ValueError as exc:
+        print(f"stewart-dock console: {exc}", file=sys.stderr)
+        return 2
     config = _loop_config(args)
     cls = ProcessRuntime if args.isolate else Runtime
     run_console(args.host, args.port, token, lambda: cls(config, speed=args.speed))

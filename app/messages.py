@@ -60,6 +60,7 @@ class Snapshot:
 
     tick: int = 0
     t: float = 0.0
+    heartbeat: int = 0  # the loop owner's cycle count, paused cycles too (app/supervisor.py)
     run_state: str = "paused"
     scenario: str = "hold"
     faults: tuple[str, ...] = ()

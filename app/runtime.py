@@ -1,11 +1,18 @@
 """The runtime the console drives: the loop in a paced background thread, or in its own
-process (``--isolate``), behind one interface: ``submit``, ``latest``, ``start``, ``stop``.
+process (``--isolate``), behind one interface: ``submit``, ``latest``, ``start``, ``stop``,
+``health``, ``restart``.
 
 The loop owner (the thread, or the child process) is the only code that touches the plant and
 the controllers. Callers submit :class:`~app.messages.Command` values, applied at the next tick
 boundary, and read the newest immutable :class:`~app.messages.Snapshot`. A thread inside the
 viser process jitters (DESIGN.md section 3: p99 7-14 ms at 200 Hz), so the same loop can run in
 a child process; both publish the same snapshots, and sim time is exact in both.
+
+Both are supervised (app/supervisor.py): each cycle carries a heartbeat; a loop that exited or
+hung is latched as down, its commands are refused with :class:`~app.supervisor.LoopDown` and
+its snapshot reports the fault until ``restart()`` starts a clean loop. The child process
+stops by itself when its parent is gone (its parent pid changes, or a pipe to it closes), on
+SIGTERM or SIGHUP, and ignores SIGINT (the console, which gets Ctrl-C too, stops it).
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ import math
 import multiprocessing as mp
 import os
 import queue
+import signal
 import threading
 import time
 
@@ -23,6 +31,15 @@ from app.loop import DockingLoop, LoopConfig
 from app.messages import Command, Snapshot
 from app.pacing import Pacer, PacingStats
 from app.quaternions import rotation_wxyz
+from app.supervisor import (
+    LoopDown,
+    LoopHealth,
+    SupervisorPolicy,
+    Verdict,
+    Watchdog,
+    describe_exit,
+    down_snapshot,
+)
 from app.world import DockingCell
 from robot.geometry import StewartGeometry
 
@@ -59,13 +76,16 @@ def loop_params(loop: DockingLoop) -> tuple[tuple[str, object], ...]:
     return tuple(items.items())
 
 
-def snapshot_of(loop: DockingLoop, stats: PacingStats | None = None) -> Snapshot:
-    """The immutable view of ``loop`` after its last tick."""
+def snapshot_of(
+    loop: DockingLoop, stats: PacingStats | None = None, heartbeat: int = 0
+) -> Snapshot:
+    """The immutable view of ``loop`` after its last tick (``heartbeat``: the owner's cycle)."""
     p, R = loop.plant.platform_pose()
     w, x, y, z = rotation_wxyz(R)
     r = loop.record
     base = dict(
         tick=loop.tick_count,
+        heartbeat=heartbeat,
         t=loop.t,
         run_state=loop.run_state,
         scenario=loop.scenario.name,
@@ -111,16 +131,31 @@ def snapshot_of(loop: DockingLoop, stats: PacingStats | None = None) -> Snapshot
 class Runtime:
     """The loop in a background thread paced at ``speed`` x real time (0: as fast as it can)."""
 
-    def __init__(self, config: LoopConfig | None = None, speed: float = 1.0, run: bool = False):
+    def __init__(
+        self,
+        config: LoopConfig | None = None,
+        speed: float = 1.0,
+        run: bool = False,
+        policy: SupervisorPolicy | None = None,
+    ):
         self.config = config or LoopConfig()
-        self.loop = DockingLoop(self.config)
+        self.policy = policy or SupervisorPolicy()
         self.speed = speed
-        self._pacer = Pacer(self.config.control_dt, speed=speed)
-        self._latest = snapshot_of(self.loop)
+        self._verdict = Verdict()
+        self._new_loop()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._thread_stop = threading.Event()
+        self._watch: threading.Thread | None = None
         if run:
             self.submit(Command.make("run"))
+
+    def _new_loop(self) -> None:
+        self.loop = DockingLoop(self.config)
+        self._pacer = Pacer(self.config.control_dt, speed=self.speed)
+        self._beat = 0
+        self._watchdog = Watchdog()
+        self._latest = snapshot_of(self.loop)
 
     @property
     def geometry(self) -> StewartGeometry:
@@ -130,55 +165,108 @@ class Runtime:
         p, R = self.loop.fixed_face
         return p.copy(), R.copy()
 
+    def health(self) -> LoopHealth:
+        return self._verdict.health
+
     def submit(self, command: Command) -> None:
         if not isinstance(command, Command):
             raise TypeError(f"expected a Command, got {type(command).__name__}")
+        health = self._verdict.health
+        if health.down:
+            raise LoopDown(health.refusal(command.kind))
         self.loop.submit(command)
 
     def latest(self) -> Snapshot:
-        return self._latest
+        health = self._verdict.health
+        return down_snapshot(self._latest, health) if health.down else self._latest
 
     def step_once(self) -> Snapshot:
         """Run one tick in the caller's thread (tests, headless use without the thread)."""
         self.loop.tick()
-        self._latest = snapshot_of(self.loop, self._pacer.stats())
+        self._beat += 1
+        self._latest = snapshot_of(self.loop, self._pacer.stats(), self._beat)
         return self._latest
 
     def start(self) -> None:
         if self._thread is not None:
             return
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="stewart-dock-loop", daemon=True)
+        self._watchdog.saw(self._beat)
+        self._thread_stop = threading.Event()
+        self._thread = threading.Thread(
+            target=self._run, args=(self._thread_stop,), name="stewart-dock-loop", daemon=True
+        )
         self._thread.start()
+        self._verdict.set("running")
+        if self._watch is None:
+            self._watch = threading.Thread(target=self._supervise, name="loop-watch", daemon=True)
+            self._watch.start()
 
     def stop(self, timeout: float = 2.0) -> None:
         self._stop.set()
         if self._thread is not None:
+            self._thread_stop.set()
             self._thread.join(timeout)
             self._thread = None
+        if self._watch is not None:
+            self._watch.join(timeout)
+            self._watch = None
+        if not self._verdict.health.down:
+            self._verdict.set("stopped")
+
+    def restart(self) -> None:
+        """A clean loop (new plant and controllers, paused) after the old one died or hung.
+        A thread cannot be killed: a hung one that does not end when asked is refused."""
+        if not self._verdict.health.down:
+            raise LoopDown("the loop is running: nothing to restart")
+        thread = self._thread
+        if thread is not None:
+            self._thread_stop.set()
+            thread.join(2.0)
+            if thread.is_alive():
+                raise LoopDown("the hung loop thread does not end: restart the console")
+        self._thread = None
+        self._verdict.set("starting")
+        self._new_loop()
+        self.start()
 
     def cycle(self) -> Snapshot:
         """One paced cycle of the loop thread: wait for the tick's deadline, tell the loop how
         many periods the pacer skipped (its overrun watchdog), tick, publish."""
-        self._latest = paced_tick(self.loop, self._pacer)
+        self._beat += 1
+        self._latest = paced_tick(self.loop, self._pacer, self._beat)
+        self._watchdog.saw(self._beat)
         return self._latest
 
-    def _run(self) -> None:
+    def _run(self, stop: threading.Event) -> None:
         # on Linux this applies to the loop thread only; a free-running loop (speed 0) never
         # sleeps, so it keeps the default priority rather than starve everything else
         self.priority = _raise_priority() if self.speed > 0 else "default"
         self._pacer.restart()
-        while not self._stop.is_set():
-            self.cycle()
+        try:
+            while not stop.is_set():
+                self.cycle()
+        except BaseException as exc:  # the supervisor reports it
+            self._verdict.set("exited", f"the loop thread raised {exc!r}")
+
+    def _supervise(self) -> None:
+        while not self._stop.wait(self.policy.poll_s):
+            thread = self._thread
+            if thread is None or self._verdict.health.state != "running":
+                continue
+            if not thread.is_alive():
+                self._verdict.set("exited", "the loop thread ended")
+            elif self._watchdog.silence() > self.policy.hang_after_s:
+                self._verdict.set("hung", f"no heartbeat for {self._watchdog.silence():.2f} s")
 
 
-def paced_tick(loop: DockingLoop, pacer: Pacer) -> Snapshot:
+def paced_tick(loop: DockingLoop, pacer: Pacer, heartbeat: int = 0) -> Snapshot:
     """Wait for the next deadline, report skipped periods to the loop, tick, snapshot."""
     before = pacer.overruns
     pacer.wait()
     loop.note_overruns(pacer.overruns - before)
     loop.tick()
-    return snapshot_of(loop, pacer.stats())
+    return snapshot_of(loop, pacer.stats(), heartbeat)
 
 
 def _raise_priority() -> str:
@@ -197,48 +285,122 @@ def _raise_priority() -> str:
         return "default"
 
 
-def _child(config: LoopConfig, speed: float, commands, snapshots, stop) -> None:
-    """Body of the isolated loop process: run, drain commands, publish snapshots."""
-    if speed > 0:
-        _raise_priority()
-    rt = Runtime(config, speed=speed)
-    pacer = rt._pacer
-    pacer.restart()
-    while not stop.is_set():
-        while True:
-            try:
-                rt.loop.submit(commands.get_nowait())
-            except queue.Empty:
-                break
-        snap = paced_tick(rt.loop, pacer)
+_STOP = None  # sent down the command pipe: end the child
+
+
+def _child(config: LoopConfig, speed: float, commands, snapshots, parent_pid: int) -> None:
+    """Body of the isolated loop process: run, drain commands, publish snapshots; stop when
+    told, on SIGTERM/SIGHUP, when the parent is gone (pid changed, pipe closed)."""
+    stop = threading.Event()
+
+    def on_signal(signum, frame) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the console stops us, no traceback
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGHUP, on_signal)
+    try:
+        if speed > 0:
+            _raise_priority()
+        rt = Runtime(config, speed=speed)
+        pacer = rt._pacer
+        pacer.restart()
+        beat = 0
+        while not stop.is_set() and os.getppid() == parent_pid:
+            while commands.poll():
+                cmd = commands.recv()
+                if cmd is _STOP:
+                    return
+                rt.loop.submit(cmd)
+            beat += 1
+            snapshots.send(paced_tick(rt.loop, pacer, beat))
+    except (EOFError, OSError, KeyboardInterrupt):
+        return  # the parent closed its ends (or is gone): nothing left to serve
+
+
+class _Child:
+    """One loop process and its pipes: a sender thread feeds commands (a hung child blocks it,
+    never the caller), a reader thread keeps the newest snapshot and the heartbeat."""
+
+    def __init__(self, config: LoopConfig, speed: float) -> None:
+        ctx = mp.get_context("spawn")
+        cmd_r, self.cmd_w = ctx.Pipe(duplex=False)
+        self.snap_r, snap_w = ctx.Pipe(duplex=False)
+        self.proc = ctx.Process(
+            target=_child,
+            args=(config, speed, cmd_r, snap_w, os.getpid()),
+            name="stewart-dock-loop",
+            daemon=True,
+        )
+        self.outbox: queue.Queue = queue.Queue()
+        self.watchdog = Watchdog()
+        self.latest: Snapshot | None = None
+        self.first = threading.Event()
+        self.proc.start()
+        cmd_r.close()  # only the child holds these ends: its death closes the pipes
+        snap_w.close()
+        self._reader = threading.Thread(target=self._read, name="loop-reader", daemon=True)
+        self._sender = threading.Thread(target=self._send, name="loop-sender", daemon=True)
+        self._reader.start()
+        self._sender.start()
+
+    def _read(self) -> None:
         try:
-            snapshots.put_nowait(snap)
-        except queue.Full:  # the reader is slow: drop the oldest, keep the newest
-            try:
-                snapshots.get_nowait()
-                snapshots.put_nowait(snap)
-            except (queue.Empty, queue.Full):
-                pass
+            while True:
+                snap = self.snap_r.recv()
+                self.latest = snap
+                self.watchdog.saw(snap.heartbeat)
+                self.first.set()
+        except (EOFError, OSError, TypeError, ValueError):
+            return  # the child is gone (or its last message was cut off)
+        except Exception:  # an unpicklable remainder of a killed child
+            return
+
+    def _send(self) -> None:
+        try:
+            while True:
+                cmd = self.outbox.get()
+                self.cmd_w.send(cmd)
+                if cmd is _STOP:
+                    return
+        except (OSError, ValueError):
+            return
+
+    def end(self, timeout: float) -> None:
+        """Ask the child to stop, then terminate, then kill it; close the pipes."""
+        self.outbox.put(_STOP)
+        self.proc.join(timeout)
+        if self.proc.exitcode is None:
+            self.proc.terminate()
+            self.proc.join(0.5)
+        if self.proc.exitcode is None:
+            self.proc.kill()
+            self.proc.join(0.5)
+        for conn in (self.cmd_w, self.snap_r):
+            conn.close()
 
 
 class ProcessRuntime:
     """The same interface as :class:`Runtime`, with the loop in a child process."""
 
-    def __init__(self, config: LoopConfig | None = None, speed: float = 1.0, run: bool = False):
+    def __init__(
+        self,
+        config: LoopConfig | None = None,
+        speed: float = 1.0,
+        run: bool = False,
+        policy: SupervisorPolicy | None = None,
+    ):
         self.config = config or LoopConfig()
         self.speed = speed
+        self.policy = policy or SupervisorPolicy()
         self._cell = DockingCell(misalignment=self.config.misalignment)
-        ctx = mp.get_context("spawn")
-        self._commands = ctx.Queue()
-        self._snapshots = ctx.Queue(maxsize=64)
-        self._stop = ctx.Event()
-        self._proc = ctx.Process(
-            target=_child,
-            args=(self.config, speed, self._commands, self._snapshots, self._stop),
-            name="stewart-dock-loop",
-            daemon=True,
-        )
+        self._verdict = Verdict()
+        self._child: _Child | None = None
+        self._pending: list[Command] = []  # submitted before start
         self._latest = Snapshot()
+        self._stop = threading.Event()
+        self._watch: threading.Thread | None = None
+        self._lock = threading.RLock()
         if run:
             self.submit(Command.make("run"))
 
@@ -246,33 +408,106 @@ class ProcessRuntime:
     def geometry(self) -> StewartGeometry:
         return self._cell.geometry
 
+    @property
+    def pid(self) -> int | None:
+        """The loop process's pid (None before start)."""
+        child = self._child
+        return None if child is None else child.proc.pid
+
     def fixed_face_pose(self) -> tuple[np.ndarray, np.ndarray]:
         return self._cell.fixed_face()
+
+    def health(self) -> LoopHealth:
+        return self._verdict.health
 
     def submit(self, command: Command) -> None:
         if not isinstance(command, Command):
             raise TypeError(f"expected a Command, got {type(command).__name__}")
-        self._commands.put(command)
+        health = self._verdict.health
+        if health.down:
+            raise LoopDown(health.refusal(command.kind))
+        child = self._child
+        if child is None:
+            self._pending.append(command)
+        else:
+            child.outbox.put(command)
 
     def latest(self) -> Snapshot:
-        while True:
-            try:
-                self._latest = self._snapshots.get_nowait()
-            except queue.Empty:
-                return self._latest
+        child = self._child
+        if child is not None and child.latest is not None:
+            self._latest = child.latest
+        health = self._verdict.health
+        return down_snapshot(self._latest, health) if health.down else self._latest
+
+    def _spawn(self) -> None:
+        child = _Child(self.config, self.speed)
+        for cmd in self._pending:
+            child.outbox.put(cmd)
+        self._pending = []
+        deadline = time.monotonic() + self.policy.start_timeout_s
+        while not child.first.wait(0.05):
+            if time.monotonic() > deadline or child.proc.exitcode is not None:
+                why = describe_exit(child.proc.exitcode)
+                child.end(0.5)
+                raise RuntimeError(f"the isolated loop process did not start ({why})")
+        self._child = child
+        self._latest = child.latest
+        self._verdict.set("running")
 
     def start(self) -> None:
-        if not self._proc.is_alive() and self._proc.exitcode is None:
-            self._proc.start()
-            deadline = time.monotonic() + 30.0
-            while self.latest().tick == 0 and self._latest.params == ():
-                if time.monotonic() > deadline or not self._proc.is_alive():
-                    raise RuntimeError("the isolated loop process did not start")
-                time.sleep(0.02)
+        with self._lock:
+            if self._child is not None:
+                return
+            self._stop.clear()
+            self._spawn()
+            if self._watch is None:
+                self._watch = threading.Thread(
+                    target=self._supervise, name="loop-supervisor", daemon=True
+                )
+                self._watch.start()
 
-    def stop(self, timeout: float = 3.0) -> None:
+    def restart(self) -> None:
+        """End the old loop process (if any) and start a clean one (paused, at home)."""
+        with self._lock:
+            if self._child is not None and not self._verdict.health.down:
+                raise LoopDown("the loop is running: nothing to restart")
+            self._verdict.set("starting")
+            old, self._child = self._child, None
+            if old is not None:
+                old.end(0.2)
+            try:
+                self._spawn()
+            except RuntimeError as exc:
+                self._verdict.set("exited", str(exc))
+                raise LoopDown(str(exc)) from exc
+
+    def _supervise(self) -> None:
+        from multiprocessing.connection import wait
+
+        while not self._stop.is_set():
+            child = self._child
+            if child is None or self._verdict.health.state != "running":
+                self._stop.wait(self.policy.poll_s)
+                continue
+            wait([child.proc.sentinel], timeout=self.policy.poll_s)  # wakes on its exit
+            if self._stop.is_set() or child is not self._child:
+                continue
+            if child.proc.exitcode is not None:
+                self._verdict.set("exited", f"loop process {describe_exit(child.proc.exitcode)}")
+            elif child.watchdog.silence() > self.policy.hang_after_s:
+                silence = child.watchdog.silence()
+                self._verdict.set("hung", f"no heartbeat for {silence:.2f} s; process killed")
+                child.proc.kill()  # a loop that wakes later must not act on stale commands
+
+    def stop(self, timeout: float = 1.0) -> None:
         self._stop.set()
-        if self._proc.is_alive():
-            self._proc.join(timeout)
-            if self._proc.is_alive():
-                self._proc.terminate()
+        with self._lock:
+            child, self._child = self._child, None
+            if child is not None:
+                self._latest = child.latest or self._latest
+                child.end(timeout)
+        if self._watch is not None:
+            self._watch.join(2.0)
+            self._watch = None
+        if not self._verdict.health.down:
+            self._verdict.set("stopped")

@@ -280,22 +280,12 @@ class ControlPanel:
                 if why is not None:
                     raise ConsoleInputError(why)
                 if name in self._local_check:
-                    self.local[name] = self._local_check[name](value)
+                    self.local[name] = self.check(name, value)
                     self._refused.pop(name, None)
                     return None
-                spec, part = self._widget_param[name]
+                spec, _ = self._widget_param[name]
                 current = self.current()
-                full = current[spec.key]
-                if spec.shape == "axes":
-                    full = list(full)
-                    full[3 * part : 3 * part + 3] = list(value)
-                    value = tuple(full)
-                elif spec.shape == "mask":
-                    full = list(full)
-                    full[part] = value
-                    value = tuple(full)
-                parsed = spec.parse(value)
-                check_relations(spec.key, parsed, current)
+                parsed = self.check(name, value, current)
             except (ConsoleInputError, TypeError, ValueError) as exc:
                 self._refused[name] = self._clock()
                 if self.revert_delay <= 0.0:
@@ -307,6 +297,29 @@ class ControlPanel:
             self.pending[spec.key] = (parsed, self._clock())
             self._submit(command)
             return command
+
+    def check(self, name: str, value, current: dict | None = None):
+        """The parsed value widget ``name`` would submit for ``value`` (type, range and the
+        cross-parameter rules against ``current``, default :meth:`current`); raises
+        ConsoleInputError. The guard calls it before viser stores anything."""
+        if name in self._local_check:
+            return self._local_check[name](value)
+        spec, part = self._widget_param[name]
+        current = self.current() if current is None else current
+        full = current[spec.key]
+        if spec.shape == "axes":
+            if isinstance(value, str | bytes) or not hasattr(value, "__len__") or len(value) != 3:
+                raise ConsoleInputError(f"{spec.label} must be 3 numbers, got {value!r}")
+            full = list(full)
+            full[3 * part : 3 * part + 3] = list(value)
+            value = tuple(full)
+        elif spec.shape == "mask":
+            full = list(full)
+            full[part] = value
+            value = tuple(full)
+        parsed = spec.parse(value)
+        check_relations(spec.key, parsed, current)
+        return parsed
 
     def refusal(self, client_id: int, button: str | None = None) -> str | None:
         """Why ``client_id`` may not use a control now; E-STOP needs only the token."""

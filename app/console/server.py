@@ -14,17 +14,27 @@ works from any of them); "Take control" moves the lease, shown to all. Share URL
 
 from __future__ import annotations
 
+import functools
 import ipaddress
 import secrets
 import threading
 import time
 import traceback
+from collections import Counter
 from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from app.console.access import TOKEN_REFUSAL, ControlLease, TokenGate, guard_server, token_url
+from app.console.access import (
+    TOKEN_REFUSAL,
+    ControlLease,
+    TokenGate,
+    check_token,
+    guard_server,
+    token_url,
+)
+from app.console.loop_view import LoopView
 from app.console.panels import ControlPanel, client_name
 from app.console.plots import LivePlots
 from app.console.pool import POOL_WORKERS, warm_pool
@@ -33,6 +43,7 @@ from app.console.specs import DragSpring
 from app.console.status import StatusLine
 from app.heap import HeapKeeper
 from app.messages import Command, Snapshot
+from app.supervisor import LoopDown
 from robot.geometry import StewartGeometry
 from robot.kinematics import pose_to_matrix
 
@@ -113,20 +124,33 @@ class Console:
         tabs = gui.add_tab_group()
         self.panel = ControlPanel(
             server,
-            runtime.submit,
+            self.submit,
             authorised=self.gate.authorised,
             steer_refusal=self.steer_refusal,
             tabs=tabs,
         )
         # the guard only checks (a free lease is taken by the first control actually used)
         self.guard.may_steer = lambda cid: self.lease.holder in (None, cid)
-        self.guard.open_uuids = frozenset((take._impl.uuid, self.panel.buttons["estop"]._impl.uuid))
+        estop_uuid = self.panel.buttons["estop"]._impl.uuid
+        self.guard.open_uuids = frozenset((take._impl.uuid, estop_uuid))
+        self.guard.estop_uuids = frozenset((estop_uuid,))
+        self.guard.value_checks = {
+            h._impl.uuid: functools.partial(self.panel.check, name)
+            for name, h in self.panel.widgets.items()
+        }
+        self.guard.on_value_refused = lambda cid, why: self.panel.refuse(why, cid)
+        self.guard.revert_delay = self.panel.revert_delay
+        self.loop_view = LoopView(
+            gui, runtime, self.steer_refusal, self._notify, self._notify_authorised
+        )
         with tabs.add_tab("Plots"):
             self.plots = LivePlots(gui)
         self.scene = ConsoleScene(server, runtime.geometry, runtime.fixed_face_pose())
         self._drag_client: int | None = None
         self._drag_lock = threading.Lock()
         self.scene.drag_handle.on_update(self._on_drag)
+        self.guard.drag_names = frozenset((self.scene.drag_handle.name,))
+        self._injected_by: set[str] = set()  # clients whose injected wrench may still act
         server.on_client_disconnect(self._on_disconnect)
         server.on_client_connect(self._on_connect)
         # app/heap.py: what a closed connection leaves in reference cycles is collected at the
@@ -139,6 +163,47 @@ class Console:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.frame_errors = 0
+        self.part_errors: Counter[str] = Counter()  # frame parts that raised, by part
+        self._shown_state = None  # (run_state, faults, health) the status line shows
+
+    # -- commands to the runtime -----------------------------------------------------------
+    def submit(self, command: Command) -> bool:
+        """``runtime.submit`` for the console's controls; False when the loop is down: the
+        sender is told why, and an E-STOP that no loop receives is announced to everyone."""
+        try:
+            self.runtime.submit(command)
+        except LoopDown as exc:
+            if command.kind == "estop":
+                self.loop_view.estop_undelivered(str(exc))
+            cid = self._client_id(command.client)
+            if cid is not None:
+                self.panel.refuse(str(exc), cid)
+            else:
+                self.panel.last_refusal = str(exc)
+            return False
+        if command.kind == "inject" and command.client is not None:
+            self._injected_by.add(command.client)
+        return True
+
+    def _client_id(self, name: str | None) -> int | None:
+        for cid in self.server.get_clients():
+            if client_name(cid) == name:
+                return cid
+        return None
+
+    def _notify(self, client_id: int, title: str, body: str, color: str = "red") -> None:
+        client = self.server.get_clients().get(client_id)
+        if client is not None:
+            client.add_notification(title, body, color=color, auto_close_seconds=5.0)
+
+    def _notify_authorised(self, title: str, body: str) -> None:
+        """A red notice that stays until closed, to every authorised browser."""
+        for client in list(self.server.get_clients().values()):
+            try:
+                if self.gate.authorised(client.client_id):
+                    client.add_notification(title, body, color="red", auto_close_seconds=None)
+            except Exception:  # one closing connection must not stop the others' notice
+                self.part_errors["notify"] += 1
 
     # -- access and the control lease ---------------------------------------------------
     def steer_refusal(self, client_id: int | None) -> str | None:
@@ -158,13 +223,25 @@ class Console:
         return True
 
     def _lease_changed(self, old: int | None, new: int | None) -> None:
+        """Every wrench the old holder applied ends with its lease (disconnect or takeover):
+        its drag, and an injected wrench it started, ramp to zero."""
         with self._drag_lock:  # the old holder's drag ends with its lease
             if self._drag_client is not None and self._drag_client != new:
                 self._end_drag()
+        name = client_name(old)
+        if old is not None and old != new and name in self._injected_by:
+            self._injected_by.discard(name)
+            try:
+                self.runtime.submit(Command.make("release", client=name))
+            except LoopDown:
+                pass  # no loop: nothing acts
         text = f"{client_name(new)} has control" if new is not None else "nobody has control"
-        for client in self.server.get_clients().values():
-            if self.gate.authorised(client.client_id):
-                client.add_notification("Control", text, auto_close_seconds=3.0)
+        for client in list(self.server.get_clients().values()):
+            try:
+                if self.gate.authorised(client.client_id):
+                    client.add_notification("Control", text, auto_close_seconds=3.0)
+            except Exception:  # one closing connection must not stop the others' notice
+                self.part_errors["notify"] += 1
 
     def _on_connect(self, client) -> None:
         client.gui.add_markdown(f"this browser: **{client_name(client.client_id)}**", order=-50)
@@ -189,9 +266,12 @@ class Console:
         cid = self._drag_client
         self._drag_client = None
         self.scene.dragging = False
-        self.runtime.submit(
-            Command.make("drag", client=client_name(cid), wrench=(0.0,) * 6, active=False)
-        )
+        try:
+            self.runtime.submit(
+                Command.make("drag", client=client_name(cid), wrench=(0.0,) * 6, active=False)
+            )
+        except LoopDown:
+            pass  # no loop: nothing acts
 
     def _on_disconnect(self, client) -> None:
         with self._drag_lock:
@@ -209,20 +289,70 @@ class Console:
                 return
             p_face, R_face = pose_to_matrix(face)
             handle = self.scene.drag_handle
-            wrench = self.drag_spring.pull(
-                handle.position, wxyz_to_matrix(handle.wxyz), p_face, R_face
+            try:
+                wrench = self.drag_spring.pull(
+                    handle.position, wxyz_to_matrix(handle.wxyz), p_face, R_face
+                )
+                if not np.all(np.isfinite(wrench)):
+                    raise ValueError(f"the drag pull is not finite: {wrench}")
+            except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+                self.part_errors["drag"] += 1
+                self._end_drag()  # one client's bad handle ends its drag, never the frame
+                return
+        try:
+            self.runtime.submit(
+                Command.make("drag", client=client_name(cid), wrench=wrench, active=True)
             )
-        self.runtime.submit(
-            Command.make("drag", client=client_name(cid), wrench=wrench, active=True)
-        )
+        except LoopDown:
+            pass  # the status line and the banner say so
 
     # -- frames --------------------------------------------------------------------------
     def update(self, snap: Snapshot | None = None) -> None:
-        """One console frame from ``snap`` (default: ``runtime.latest()``)."""
+        """One console frame from ``snap`` (default: ``runtime.latest()``).
+
+        Its parts run in this order, each on its own: the status line (and the loop's health)
+        first, then the widgets' sync, the scene, the plots, the drag pull. One that raises
+        is counted in ``part_errors`` and the others still run."""
         snap = self.runtime.latest() if snap is None else snap
         self._frame += 1
         new = snap is not self._last_snapshot
         self._last_snapshot = snap
+        self._part("status", self._status_part, snap)
+        self._part("sync", self._sync_part, snap)
+        self._part("scene", self._scene_part, snap, new)
+        self._part("plots", self._plots_part, snap, new)
+        self._part("drag", self._drag_pull, snap)  # every frame while dragging, even paused
+
+    def _part(self, name: str, part: Callable, *args) -> None:
+        try:
+            part(*args)
+        except Exception:  # a console frame must never take the runtime down
+            self.part_errors[name] += 1
+            self.frame_errors += 1
+            if self.frame_errors <= 3:
+                traceback.print_exc()
+
+    def _status_part(self, snap: Snapshot) -> None:
+        """At ``sync_hz``, and at once in the frame where the run state, the faults or the
+        loop's health change (an E-STOP shows in the next frame, not at the next sync)."""
+        health = self.loop_view.health()
+        shown = (snap.run_state, snap.faults, None if health is None else health.state)
+        if self._frame % self._every_sync != 0 and shown == self._shown_state:
+            return
+        self._shown_state = shown
+        self.status.update(
+            snap,
+            self.panel.last_refusal,
+            len(self.server.get_clients()),
+            holder=client_name(self.lease.holder) or "",
+        )
+        self.loop_view.update(self.guard.summary())
+
+    def _sync_part(self, snap: Snapshot) -> None:
+        if self._frame % self._every_sync == 0:
+            self.panel.sync_soon(snap)  # on viser's event loop (app/console/panels.py)
+
+    def _scene_part(self, snap: Snapshot, new: bool) -> None:
         fixed_key = (snap.scenario, snap.tick == 0)
         if fixed_key != self._fixed_key:  # the fixed face can move with a scenario or reset
             self._fixed_key = fixed_key
@@ -230,30 +360,20 @@ class Console:
         if new:
             with self.server.atomic():
                 self.scene.update(snap)
+        if self._frame % self._every_plot == 0:
+            self.scene.flush_paths()
+
+    def _plots_part(self, snap: Snapshot, new: bool) -> None:
+        if new:
             self.plots.sample(snap)
-        self._drag_pull(snap)  # every frame while dragging, even when paused
         if self._frame % self._every_plot == 0:
             self.plots.refresh()
-            self.scene.flush_paths()
-        if self._frame % self._every_sync == 0:
-            self.panel.sync_soon(snap)  # on viser's event loop (app/console/panels.py)
-            self.status.update(
-                snap,
-                self.panel.last_refusal,
-                len(self.server.get_clients()),
-                holder=client_name(self.lease.holder) or "",
-            )
 
     def _loop(self) -> None:
         next_t = time.perf_counter()
         while not self._stop.is_set():
-            try:
-                self.heap.maintain(time.perf_counter())  # acts every heap.period_s
-                self.update()
-            except Exception:  # a console frame must never take the runtime down
-                self.frame_errors += 1
-                if self.frame_errors <= 3:
-                    traceback.print_exc()
+            self._part("heap", self.heap.maintain, time.perf_counter())  # every period_s
+            self._part("frame", self.update)  # latest() itself may raise
             next_t += self.frame_period
             delay = next_t - time.perf_counter()
             if delay < 0.0:
@@ -317,10 +437,14 @@ def run_console(
     """
     if token is None and not is_loopback(host):
         token = secrets.token_urlsafe(12)
+    check_token(token)  # before anything binds: a bad token ends with this message only
+    wait = stop_event or threading.Event()
+    restore = _stop_on_signals(wait)
     server = make_server(host, port)
-    runtime = runtime_factory()
+    runtime = None
     console = None
     try:
+        runtime = runtime_factory()
         runtime.start()
         console = build_console(server, runtime, token=token, environment_map=environment_map)
         bound = server.get_port()
@@ -332,13 +456,35 @@ def run_console(
             print(
                 f"(or open http://{shown}:{bound}/ and enter the access token {token})", flush=True
             )
-        wait = stop_event or threading.Event()
-        while not wait.wait(0.5):
+        while not wait.wait(0.2):
             pass
     except KeyboardInterrupt:
         pass
-    finally:
-        if console is not None:
-            console.stop()
-        runtime.stop()
-        server.stop()
+    finally:  # SIGTERM, SIGHUP, Ctrl-C or a crash above: the loop (and its process) end too
+        try:
+            if console is not None:
+                console.stop()
+        finally:
+            if runtime is not None:
+                runtime.stop()
+            server.stop()
+            restore()
+
+
+def _stop_on_signals(event: threading.Event) -> Callable[[], None]:
+    """SIGTERM and SIGHUP set ``event`` (run_console then shuts down as after Ctrl-C) instead
+    of ending the process at once, which left the loop process orphaned. Returns the undo.
+    Only the main thread may set handlers: elsewhere (tests) nothing changes."""
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    previous = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        previous[sig] = signal.signal(sig, lambda signum, frame: event.set())
+
+    def restore() -> None:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+    return restore
