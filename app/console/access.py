@@ -380,7 +380,9 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
             ws.unregister_handler(cls)
     server.request_share_url = lambda *a, **k: refuse_share()
 
-    inner_server = ws._handle_incoming_message
+    # viser's own handler, kept from the first guard installed on this server (tests build
+    # several consoles on one server: the newest guard replaces the one before)
+    inner_server = ws.__dict__.setdefault("_unguarded_incoming", ws._handle_incoming_message)
     loop = server.get_event_loop()
 
     def restore_later(client_id: int, uuid: str) -> None:
@@ -435,6 +437,8 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
             if refusal is not None:
                 if refusal[0] == wl.REFUSED_VALUE:
                     guard.note_value(client_id, message.uuid)
+                    if guard.on_value_refused is not None:
+                        guard.on_value_refused(client_id, refusal[1])
                     restore_later(client_id, message.uuid)
                 return refusal
             guard.note_value(client_id, message.uuid)
@@ -486,6 +490,10 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
 
         conn._handle_incoming_message = gated
 
+    previous = ws.__dict__.get("_guard_on_connect")
+    if previous in ws._client_connect_cb:
+        ws._client_connect_cb.remove(previous)
+    ws._guard_on_connect = on_connect
     ws._client_connect_cb.insert(0, on_connect)  # before any other connect callback
     # every connection, also one that never became a full client (no camera message)
     ws.on_client_disconnect(lambda connection: guard.forget(connection.client_id))
