@@ -196,8 +196,8 @@ class Runtime:
         self._thread = threading.Thread(
             target=self._run, args=(self._thread_stop,), name="stewart-dock-loop", daemon=True
         )
+        self._verdict.set("running")  # before the thread runs: its crash must not be undone
         self._thread.start()
-        self._verdict.set("running")
         if self._watch is None:
             self._watch = threading.Thread(target=self._supervise, name="loop-watch", daemon=True)
             self._watch.start()
