@@ -329,7 +329,9 @@ PARAMS: tuple[ParamSpec, ...] = (
         "scalar",
         10.0,
         unit="Hz",
-        interval=Interval(0.0, 100.0, lo_open=True, hi_open=True),
+        # the loop's filter is singular below ~1e-7 Hz (its steady state cannot be solved):
+        # the range is the slider's own, every value of which the loop runs
+        interval=Interval(0.5, 99.5),
         widget="slider",
         step=0.5,
         hint="Butterworth low-pass; below half the 200 Hz tick rate",
