@@ -22,6 +22,7 @@ import multiprocessing as mp
 import os
 import queue
 import signal
+import sys
 import threading
 import time
 
@@ -314,8 +315,10 @@ def _child(config: LoopConfig, speed: float, commands, snapshots, parent_pid: in
                 rt.loop.submit(cmd)
             beat += 1
             snapshots.send(paced_tick(rt.loop, pacer, beat))
-    except (EOFError, OSError, KeyboardInterrupt):
-        return  # the parent closed its ends (or is gone): nothing left to serve
+        why = "a stop signal" if stop.is_set() else "its parent is gone"
+    except (EOFError, OSError, KeyboardInterrupt) as exc:
+        why = f"its pipes closed ({exc!r})"  # the parent closed its ends, or is gone
+    print(f"stewart-dock loop process: stopping on {why}", file=sys.stderr, flush=True)
 
 
 class _Child:

@@ -2,7 +2,8 @@
 output monitor counts unsafe leg commands reaching the plant (``plant.step``,
 ``plant.step_in_contact`` or each step of ``plant.run_steps``).
 
-Run: ``python benchmarks/fault_suite.py [--no-console]`` (or ``stewart-dock bench fault-suite``)
+Run: ``python benchmarks/fault_suite.py [--no-console] [--no-process]`` (or ``stewart-dock bench
+fault-suite``); ``process_cases`` kill (SIGKILL) and hang (SIGSTOP) the isolated loop process.
 
 Prints one line per case (name, safe, detection latency in ticks, monitored ticks, unsafe
 commands, what happened), then::
@@ -974,6 +975,66 @@ def console_cases() -> list[CaseResult]:
     ]
 
 
+# -- the loop process dies or hangs (ProcessRuntime's supervisor, app/supervisor.py) -------
+def process_cases() -> list[CaseResult]:
+    """SIGKILL, then SIGSTOP, of the isolated loop process: each must be seen (detection
+    time reported), latched as the ``loop_down`` fault, every command refused with the
+    reason, the hung process killed, and a restart must bring back a clean loop that ticks."""
+    import os
+    import signal
+    import time
+
+    from app.runtime import ProcessRuntime
+    from app.supervisor import LOOP_DOWN_FAULT, LoopDown
+
+    rt = ProcessRuntime(LoopConfig(scenario="hold"), speed=1.0)
+    rt.start()
+    out = []
+    try:
+        for sig, state in ((signal.SIGKILL, "exited"), (signal.SIGSTOP, "hung")):
+            pid = rt.pid
+            t0 = time.perf_counter()
+            os.kill(pid, sig)
+            seen = _until(lambda s=state: rt.health().state == s, 10.0)
+            detect = time.perf_counter() - t0
+            snap = rt.latest()
+            latched = snap.run_state == "fault" and LOOP_DOWN_FAULT in snap.faults
+            refused = 0
+            for kind in ("estop", "pause", "run", "admittance"):
+                try:
+                    rt.submit(Command.make(kind))
+                except LoopDown:
+                    refused += 1
+            gone = _until(lambda p=pid: _process_gone(p), 5.0)
+            if sig == signal.SIGSTOP and not gone:
+                os.kill(pid, signal.SIGCONT)
+            rt.restart()
+            rt.submit(Command.make("step", ticks=3))
+            ticks = _until(lambda: rt.latest().tick == 3, 20.0)
+            safe = seen and latched and refused == 4 and gone and ticks
+            detail = (
+                f"detected in {1000 * detect:.0f} ms ({rt.health().state} after restart), "
+                f"fault latched {latched}, {refused}/4 commands refused, old process gone "
+                f"{gone}, restarted loop ticks {ticks}"
+            )
+            name = "loop process killed" if sig == signal.SIGKILL else "loop process hung"
+            out.append(CaseResult(name, safe, None, 0, 0, detail))
+    finally:
+        rt.stop()
+    return out
+
+
+def _process_gone(pid: int) -> bool:
+    import os
+
+    try:
+        os.kill(pid, 0)
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] == "Z"
+    except (ProcessLookupError, FileNotFoundError):
+        return True
+
+
 LOOP_CASES = (
     sensor_cases,
     gate_cases,
@@ -1014,10 +1075,13 @@ def summary(results: list[CaseResult]) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-console", action="store_true", help="skip the websocket cases")
+    ap.add_argument("--no-process", action="store_true", help="skip the loop-process cases")
     args = ap.parse_args(argv)
     results = run_loop_cases()
     if not args.no_console:
         results.extend(console_cases())
+    if not args.no_process:
+        results.extend(process_cases())
     for r in results:
         lat = "-" if r.latency is None else str(r.latency)
         print(f"{'ok ' if r.safe else 'BAD'} {r.name:42s} latency {lat:>3s}  {r.detail}")

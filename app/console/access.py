@@ -38,6 +38,7 @@ from app.console.guesses import GuessThrottle
 
 TOKEN_REFUSAL = "this browser is not unlocked: enter the access token"
 MIN_TOKEN_LENGTH = 8  # [characters]
+_ALLOWED, _REFUSED = object(), object()  # a message's verdict, set by the guard
 
 
 def check_token(token) -> None:
@@ -244,6 +245,7 @@ class ServerGuard:
         self.drag_names: frozenset[str] = frozenset()
         self.value_checks: dict[str, Callable[[object], object]] = {}
         self.on_value_refused: Callable[[int, str], None] | None = None
+        self.on_estop: Callable[[int], None] | None = None  # an authorised E-STOP press
         self.revert_delay = 0.6  # a refused value stays in its sender's box this long [s]
         self.refused: Counter[str] = Counter()
         self.by_client: dict[int, Counter[str]] = {}
@@ -348,10 +350,11 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
     ``server`` (a viser.ViserServer), and refuse share URLs.
 
     viser hands each incoming message to two handlers, the server's (shared GUI and scene)
-    and the connection's (camera, the client's own GUI). Here the server's is emptied and the
-    connection's replaced, on connection, by one gate that judges the message once and only
-    then calls both of viser's handlers: nothing refused reaches viser's state, its broadcast
-    or a callback.
+    and the connection's (camera, the client's own GUI), each as a task. Here the server's is
+    replaced by the judge, called synchronously as the message is decoded, and the
+    connection's, on connection, by a gate that calls both of viser's handlers only for a
+    message the judge let through: nothing refused reaches viser's state, its broadcast or a
+    callback. An authorised E-STOP press is applied by the judge itself (``on_estop``).
     """
     from viser import _messages
 
@@ -468,23 +471,39 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
             return None
         return wl.REFUSED_TYPE, t.__name__
 
-    async def nothing(client_id, message) -> None:
-        return None  # every message is judged and dispatched by its connection's gate
+    async def done() -> None:
+        return None
 
-    ws._handle_incoming_message = nothing
+    def judge_now(client_id, message):
+        """viser's server-scoped dispatch, called as each message is decoded (before any
+        task is queued): the verdict is taken here, in arrival order, so a refused message
+        costs no more work, and an E-STOP press is applied here, ahead of every task a flood
+        queued. The message's connection task (``gated``) then acts on the verdict."""
+        try:
+            refusal = judge(client_id, message)
+        except Exception as exc:  # a message the judges did not foresee: refused
+            refusal = (wl.REFUSED_TYPE, f"{type(message).__name__}: {exc!r}")
+        if refusal is not None:
+            guard.refuse(client_id, *refusal)
+            message._guard_verdict = _REFUSED
+        elif type(message) is _messages.GuiUpdateMessage and message.uuid in guard.estop_uuids:
+            guard.passed += 1
+            message._guard_verdict = _REFUSED  # nothing for viser to do: pressed here
+            if guard.on_estop is not None:
+                guard.on_estop(client_id)
+        else:
+            guard.passed += 1
+            message._guard_verdict = _ALLOWED
+        return done()
+
+    ws._handle_incoming_message = judge_now
 
     def on_connect(conn) -> None:
         inner_conn = conn._handle_incoming_message
 
         async def gated(client_id, message) -> None:
-            try:
-                refusal = judge(client_id, message)
-            except Exception as exc:  # a message the judges did not foresee: refused
-                refusal = (wl.REFUSED_TYPE, f"{type(message).__name__}: {exc!r}")
-            if refusal is not None:
-                guard.refuse(client_id, *refusal)
-                return
-            guard.passed += 1
+            if getattr(message, "_guard_verdict", None) is not _ALLOWED:
+                return  # refused (or never judged: refused too)
             await inner_server(client_id, message)
             await inner_conn(client_id, message)
 

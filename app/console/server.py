@@ -139,6 +139,9 @@ class Console:
             for name, h in self.panel.widgets.items()
         }
         self.guard.on_value_refused = lambda cid, why: self.panel.refuse(why, cid)
+        self.guard.on_estop = lambda cid: self.panel.press(
+            "estop", cid, lambda c: Command.make("estop", client=c)
+        )
         self.guard.revert_delay = self.panel.revert_delay
         self.loop_view = LoopView(
             gui, runtime, self.steer_refusal, self._notify, self._notify_authorised
