@@ -66,7 +66,11 @@ def _cmd_console(args: argparse.Namespace) -> int:
     config = _loop_config(args)
     cls = ProcessRuntime if args.isolate else Runtime
     run_console(args.host, args.port, token, lambda: cls(config, speed=args.speed))
-    return 0
+    # the console, its loop (and its process) and the server are stopped: end here, without
+    # the interpreter's final collection of a large heap (seconds on a loaded machine)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:

@@ -337,26 +337,31 @@ def shutdown(isolate: bool, trials: int) -> list[float]:
                     text=True,
                     env=dict(os.environ, PYTHONUNBUFFERED="1"),
                 )
-                line = ""
-                while "stewart-dock console:" not in line:
-                    line = proc.stdout.readline()
-                    if not line and proc.poll() is not None:
-                        raise RuntimeError("the console did not start")
-                url = line.split("stewart-dock console:")[1].strip()
-                pages = [ctx.new_page() for _ in range(3)]
-                for page in pages:
-                    page.goto(url)
-                for page in pages:
-                    page.wait_for_selector("text=browsers connected", timeout=60_000)
-                children = _children(proc.pid)
-                time.sleep(1.0)
-                t0 = time.perf_counter()
-                proc.send_signal(signal.SIGTERM)
-                proc.wait(30)
-                _until(lambda c=children: all(_gone(p) for p in c), 10.0)
-                out.append(time.perf_counter() - t0)
-                for page in pages:
-                    page.close()
+                pages = []
+                try:
+                    line = ""
+                    while "stewart-dock console:" not in line:
+                        line = proc.stdout.readline()
+                        if not line and proc.poll() is not None:
+                            raise RuntimeError("the console did not start")
+                    url = line.split("stewart-dock console:")[1].strip()
+                    pages = [ctx.new_page() for _ in range(3)]
+                    for page in pages:
+                        page.goto(url)
+                    for page in pages:  # a loaded machine: the first page can take a minute
+                        page.get_by_text("sim time", exact=False).first.wait_for(timeout=180_000)
+                    children = _children(proc.pid)
+                    time.sleep(1.0)
+                    t0 = time.perf_counter()
+                    proc.send_signal(signal.SIGTERM)
+                    proc.wait(30)
+                    _until(lambda c=children: all(_gone(p) for p in c), 10.0)
+                    out.append(time.perf_counter() - t0)
+                finally:
+                    if proc.poll() is None:
+                        proc.kill()
+                    for page in pages:
+                        page.close()
         finally:
             ctx.close()
     return out
