@@ -7,6 +7,9 @@ interpolated linearly between samples (error O(dt^2) for a smooth response).
 - rise time: from the first crossing of `low * final` to the first crossing of
   `high * final` (10-90 % by default) [s]; None if the record never reaches `high * final`.
 - overshoot: 100 * max(0, max(y / final) - 1) [%].
+- time to peak: the time of the largest y / final, refined by the parabola through the
+  largest sample and its two neighbours [s]; for a response without overshoot, the time it
+  first comes closest to (or crosses) the final value from below is its largest sample.
 - settling time: the time after which y stays within `band * |final|` of `final` for the
   rest of the record (2 % by default) [s]; None if the last sample is outside the band.
 """
@@ -20,7 +23,14 @@ import numpy as np
 
 from control.errors import ParameterError
 
-__all__ = ["StepMetrics", "overshoot_pct", "rise_time", "settling_time", "step_metrics"]
+__all__ = [
+    "StepMetrics",
+    "overshoot_pct",
+    "peak_time",
+    "rise_time",
+    "settling_time",
+    "step_metrics",
+]
 
 
 class StepMetrics(NamedTuple):
@@ -71,6 +81,23 @@ def overshoot_pct(y, final) -> float:
     y = np.asarray(y, dtype=float)
     _, r = _normalised(np.arange(y.size, dtype=float), y, final)
     return float(max(0.0, r.max() - 1.0) * 100.0)
+
+
+def peak_time(t, y, final) -> float:
+    """Time of the largest y / final [s] (the first one if several samples tie), refined by
+    the parabola through it and its neighbours (error O(dt^2) near a smooth peak, against
+    dt / 2 for the sample alone); at either end of the record, the sample's own time."""
+    t, r = _normalised(t, y, final)
+    k = int(np.argmax(r))
+    if k == 0 or k == t.size - 1:
+        return float(t[k])
+    h0, h2 = t[k - 1] - t[k], t[k + 1] - t[k]  # the parabola r[k] + b x + a x^2, x = t - t[k]
+    d0, d2 = (r[k - 1] - r[k]) / h0, (r[k + 1] - r[k]) / h2
+    a = (d2 - d0) / (h2 - h0)
+    if not a < 0.0:
+        return float(t[k])
+    x = -(d0 - a * h0) / (2.0 * a)
+    return float(t[k] + min(max(x, h0), h2))
 
 
 def settling_time(t, y, final, band: float = 0.02) -> float | None:

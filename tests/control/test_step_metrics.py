@@ -9,7 +9,13 @@ import pytest
 from scipy.optimize import brentq
 
 from control.errors import ParameterError
-from control.step_metrics import overshoot_pct, rise_time, settling_time, step_metrics
+from control.step_metrics import (
+    overshoot_pct,
+    peak_time,
+    rise_time,
+    settling_time,
+    step_metrics,
+)
 
 ZETA, WN = 0.3, 2.0  # [1], [rad/s]
 WD = WN * math.sqrt(1 - ZETA**2)
@@ -43,6 +49,10 @@ def test_second_order_metrics():
     assert metrics.overshoot_pct == pytest.approx(expected_os, abs=1e-4)
     assert metrics.settling_time_s == pytest.approx(_analytic_settling(0.02), abs=1e-6)
     assert settling_time(t, y, 1.0, band=0.05) == pytest.approx(_analytic_settling(0.05), abs=1e-6)
+    # the first maximum of an underdamped second-order step is at pi / omega_d
+    assert peak_time(t, y, 1.0) == pytest.approx(t_peak, abs=1e-6)
+    # sampled at 50 ms the parabola finds it to ~1 ms (the largest sample alone: 25 ms)
+    assert peak_time(t[::50], -3.0 * y[::50], -3.0) == pytest.approx(t_peak, abs=1e-3)
 
 
 @pytest.mark.parametrize("scale", [2.5e-3, -0.7])
