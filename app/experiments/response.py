@@ -5,8 +5,11 @@ The robot holds still; at ``t_step`` a step wrench acts at the end face (20 N in
 face 0.25 deg on K_P = 8 N*m/deg, the same relative size as 20 N on 8 N/mm). The measured
 signal is the actual end-face displacement on that axis (plant, not the admittance state).
 
-Metrics per run (control/step_metrics): rise time 10-90 % (the "response speed"), overshoot,
-2 % settling time, against the admittance law's static value Q / K_P. Improvement rates as the
+Metrics per run (control/step_metrics): rise time 10-90 % (the "response speed"), time to
+peak, overshoot, 2 % settling time, against the admittance law's static value Q / K_P.
+``damping`` (variable: Eq. 10's K_D(alpha); fixed: K_Dc) and ``alpha_form`` (paper: Eq. 9's
+tanh(Q^T Q); normalised: per axis tanh((Q_i / f_i)^2)) choose the admittance law's reading;
+the robot, its controller and the noise are the same for every reading. Improvement rates as the
 paper defines them, fractional relative to integer order: speed = (t_int - t_frac) / t_int,
 overshoot = (OS_frac - OS_int) / OS_int.
 """
@@ -26,7 +29,8 @@ from app.experiments.recording import (
     write_json,
 )
 from app.loop import DockingLoop, LoopConfig
-from control.step_metrics import step_metrics
+from control.admittance import AdmittanceParams
+from control.step_metrics import peak_time, step_metrics
 
 CASES = (("z", 2, 20.0), ("rz", 5, 2.0))
 ORDERS = ("fractional", "integer")
@@ -47,8 +51,9 @@ def run_case(
     duration: float,
     t_step: float,
     progress: bool = True,
+    alpha_form: str = "paper",
 ):
-    """One step response; returns (t, displacement, records)."""
+    """One step response; returns (t, displacement, records, loop)."""
     cfg = LoopConfig(
         scenario="response",
         scenario_args=(
@@ -61,7 +66,10 @@ def run_case(
         damping=damping,
         seed=seed,
     )
-    loop = DockingLoop(cfg)
+    admittance = AdmittanceParams.paper_defaults(
+        order=order, damping=damping, alpha_form=alpha_form
+    )
+    loop = DockingLoop(cfg, admittance=admittance)
     records, _ = run_loop(loop, duration, label=f"response {order} axis {axis}", progress=progress)
     t = stack(records, "t")
     y = stack(records, "face_actual")[:, axis]
@@ -74,18 +82,25 @@ def run(
     out: Path,
     seed: int = 0,
     damping: str = "variable",
-    duration: float = 5.0,
+    duration: float = 10.0,
     t_step: float = 0.5,
     progress: bool = True,
+    alpha_form: str = "paper",
 ) -> dict:
     out = out_dir(out)
-    summary: dict = {"seed": seed, "damping": damping, "t_step_s": t_step, "runs": {}}
+    summary: dict = {
+        "seed": seed,
+        "damping": damping,
+        "alpha_form": alpha_form,
+        "t_step_s": t_step,
+        "runs": {},
+    }
     columns: dict[str, np.ndarray] = {}
     curves = {}
     for name, axis, value in CASES:
         for order in ORDERS:
             t, y, records, loop = run_case(
-                axis, value, order, damping, seed, duration, t_step, progress
+                axis, value, order, damping, seed, duration, t_step, progress, alpha_form
             )
             k_p = loop.admittance.params.K_Pc[axis]
             final = value / k_p
@@ -94,6 +109,7 @@ def run(
             unit, scale = ("mm", 1e3) if axis < 3 else ("deg", np.degrees(1.0))
             summary["runs"][f"{name}_{order}"] = {
                 "rise_time_s": m.rise_time_s,
+                "peak_time_s": peak_time(t[sel] - t_step, y[sel], final),
                 "overshoot_pct": m.overshoot_pct,
                 "settling_time_s": m.settling_time_s,
                 "final_value": final * scale,
@@ -118,7 +134,8 @@ def run(
         )
         for order in ORDERS:
             summary[f"{name}_{order}_rise_time_s"] = runs[f"{name}_{order}"]["rise_time_s"]
-            summary[f"{name}_{order}_overshoot_pct"] = runs[f"{name}_{order}"]["overshoot_pct"]
+            for metric in ("peak_time_s", "overshoot_pct", "settling_time_s"):
+                summary[f"{name}_{order}_{metric}"] = runs[f"{name}_{order}"][metric]
     summary["paper"] = {
         "z_speed_improvement_pct": 51.16,
         "z_overshoot_change_pct": -21.83,
@@ -127,12 +144,12 @@ def run(
     }
     write_csv(out / "timeseries.csv", columns)
     write_json(out / "summary.json", summary)
-    _plot(out / "response.png", curves)
+    _plot(out / "response.png", curves, f"{damping} damping, {alpha_form} alpha")
     print_summary("response (Fig. 8, Table 2)", summary)
     return summary
 
 
-def _plot(path: Path, curves: dict) -> None:
+def _plot(path: Path, curves: dict, reading: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -146,7 +163,7 @@ def _plot(path: Path, curves: dict) -> None:
             t, y, final, unit = curves[(name, order)]
             ax.plot(t, y, style, label=f"{order} order")
         ax.axhline(final, color="0.5", lw=0.8, ls=":", label="Q / K_P")
-        ax.set_title(label)
+        ax.set_title(f"{label} ({reading})")
         ax.set_xlabel("t [s]")
         ax.set_ylabel(f"end-face displacement [{unit}]")
         ax.grid(alpha=0.3)

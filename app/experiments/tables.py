@@ -29,30 +29,52 @@ def _fmt(v, unit: str = "") -> str:
 
 
 def table2(
-    out: Path, seeds=(0, 1, 2, 3, 4), damping: str = "variable", progress: bool = True
+    out: Path,
+    seeds=(0, 1, 2, 3, 4),
+    damping: str = "variable",
+    progress: bool = True,
+    alpha_form: str = "paper",
 ) -> dict:
+    """Table 2 for one reading of the admittance law (``damping`` x ``alpha_form``): the
+    response experiment over ``seeds``, the means of the improvement rates and of each run's
+    rise time, time to peak, overshoot and 2 % settling time (a settling time is reported only
+    if every seed settled within the record)."""
     out = out_dir(out)
     runs = []
     for seed in seeds:
         runs.append(
-            response.run(out / f"seed{seed}", seed=seed, damping=damping, progress=progress)
+            response.run(
+                out / f"seed{seed}",
+                seed=seed,
+                damping=damping,
+                progress=progress,
+                alpha_form=alpha_form,
+            )
         )
     keys = [
         "z_speed_improvement_pct",
         "z_overshoot_change_pct",
         "rz_speed_improvement_pct",
         "rz_overshoot_change_pct",
-        "z_fractional_rise_time_s",
-        "z_integer_rise_time_s",
-        "z_fractional_overshoot_pct",
-        "z_integer_overshoot_pct",
-        "rz_fractional_rise_time_s",
-        "rz_integer_rise_time_s",
-        "rz_fractional_overshoot_pct",
-        "rz_integer_overshoot_pct",
     ]
-    means = {k: _mean(r[k] for r in runs) for k in keys}
-    summary = {"seeds": list(seeds), "damping": damping, "mean": means, "paper": PAPER_TABLE2}
+    metrics = ("rise_time_s", "peak_time_s", "overshoot_pct", "settling_time_s")
+    run_keys = [
+        f"{axis}_{order}_{m}"
+        for axis in ("z", "rz")
+        for order in ("fractional", "integer")
+        for m in metrics
+    ]
+    means = {k: _mean(r[k] for r in runs) for k in keys + run_keys}
+    for k in run_keys:
+        if k.endswith("settling_time_s") and any(r[k] is None for r in runs):
+            means[k] = None  # some seed had not settled by the end of its record
+    summary = {
+        "seeds": list(seeds),
+        "damping": damping,
+        "alpha_form": alpha_form,
+        "mean": means,
+        "paper": PAPER_TABLE2,
+    }
     rows = [
         ("Z translation, 20 N: response speed", "z_speed_improvement_pct"),
         ("Z translation, 20 N: overshoot", "z_overshoot_change_pct"),
@@ -60,8 +82,8 @@ def table2(
         ("Z rotation, 2 N*m: overshoot", "rz_overshoot_change_pct"),
     ]
     lines = [
-        f"| Table 2: fractional vs integer order ({damping} damping, mean of {len(seeds)} "
-        "seeds) | simulation | paper |",
+        f"| Table 2: fractional vs integer order ({damping} damping, {alpha_form} alpha, "
+        f"mean of {len(seeds)} seeds) | simulation | paper |",
         "|---|---|---|",
     ]
     lines += [
@@ -69,15 +91,14 @@ def table2(
     ]
     lines += [
         "",
-        "| run (mean) | rise time 10-90 % [s] | overshoot [%] |",
-        "|---|---|---|",
+        "| run (mean) | rise time 10-90 % [s] | time to peak [s] | overshoot [%] "
+        "| settling time 2 % [s] |",
+        "|---|---|---|---|---|",
     ]
     for axis, label in (("z", "Z, 20 N"), ("rz", "RZ, 2 N*m")):
         for order in ("fractional", "integer"):
-            lines.append(
-                f"| {label}, {order} | {_fmt(means[f'{axis}_{order}_rise_time_s'])} | "
-                f"{_fmt(means[f'{axis}_{order}_overshoot_pct'])} |"
-            )
+            cells = " | ".join(_fmt(means[f"{axis}_{order}_{m}"]) for m in metrics)
+            lines.append(f"| {label}, {order} | {cells} |")
     markdown = "\n".join(lines) + "\n"
     (out / "table2.md").write_text(markdown)
     write_json(out / "summary.json", summary)

@@ -3,6 +3,7 @@
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from app.cli import main
@@ -86,3 +87,38 @@ def test_cli_admittance_step_writes_its_files(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["final_value"] == pytest.approx(20.0 / 8000.0)
     assert summary["overshoot_pct"] < 30.0
+
+
+@pytest.mark.parametrize("damping", ["variable", "fixed"])
+def test_response_honours_the_alpha_form_and_the_damping(damping):
+    """The whole-robot step (20 N on Z, integer order): Eq. 9's alpha = tanh(Q^T Q) is 1 for
+    20 N, so variable damping vanishes (undamped: ~100 % overshoot at half the 5 s period of
+    sqrt(K_P / M_D)); the normalised form gives
+    alpha_z = tanh((20 N / 20 N)^2) = 0.76 and keeps a quarter of K_Dc; fixed damping keeps
+    K_Dc whatever alpha says, so both forms give the same trajectory."""
+    from app.experiments import response
+    from control.step_metrics import overshoot_pct
+
+    out = {}
+    for form in ("paper", "normalised"):
+        t, y, records, loop = response.run_case(
+            2, 20.0, "integer", damping, 0, 3.5, 0.5, progress=False, alpha_form=form
+        )
+        assert loop.admittance_params.alpha_form == form
+        late = t > 2.0  # the sensed wrench has settled on the step
+        alpha = np.array([r.alpha[2] for r in records])[late]
+        k_d = np.array([r.damping[2] for r in records])[late]
+        k_dc = loop.admittance_params.K_Dc[2]
+        out[form] = overshoot_pct(y[t >= 0.5], 20.0 / loop.admittance_params.K_Pc[2]), y
+        if damping == "fixed":  # K_D = K_Dc; alpha is not evaluated (recorded as 0)
+            assert k_d == pytest.approx(k_dc, rel=1e-12)
+            continue
+        if form == "paper":
+            assert alpha == pytest.approx(1.0, abs=1e-9)
+        else:
+            assert alpha == pytest.approx(np.tanh(1.0), abs=0.05)  # the sensed force ~20 N
+        assert k_d == pytest.approx((1.0 - alpha) * k_dc, rel=1e-9, abs=1e-9)
+    if damping == "variable":
+        assert out["paper"][0] > 90.0 and out["normalised"][0] < 0.9 * out["paper"][0]
+    else:
+        np.testing.assert_array_equal(out["paper"][1], out["normalised"][1])
