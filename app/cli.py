@@ -1,7 +1,8 @@
 """The ``stewart-dock`` command line: one subcommand per job.
 
 - ``console``: the operator console (viser) on the simulated plant; the README's run command.
-- ``experiment NAME --out DIR``: the paper's experiments, headless.
+- ``experiment NAME --out DIR``: the paper's experiments, headless, each with only its own
+  options (app/experiments/commands.py).
 - ``demo``: a headless run of the docking loop with a one-screen summary.
 - ``bench NAME``: one of the benchmarks under benchmarks/.
 - ``assets``: regenerate the URDF and meshes in assets/.
@@ -15,6 +16,8 @@ import runpy
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+
+from app.experiments.commands import add_experiment_parser
 
 TOKEN_ENV = "STEWART_DOCK_TOKEN"
 BENCH_DIR = Path(__file__).resolve().parent.parent / "benchmarks"
@@ -69,44 +72,6 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_experiment(args: argparse.Namespace) -> int:
-    from app.experiments import admittance_step, docking, response, tables, tracking
-
-    out = Path(args.out)
-    name = args.name
-    if name == "admittance-step":
-        summary = admittance_step.run(
-            axis=args.axis,
-            wrench=args.wrench,
-            order=args.order,
-            damping=args.damping,
-            duration=args.duration,
-            out_dir=out,
-            alpha_form=args.alpha_form,
-        )
-        for key in ("rise_time_s", "overshoot_pct", "settling_time_s", "final_value"):
-            print(f"  {key:<20} {summary.get(key)}")
-    elif name == "response":
-        response.run(out, seed=args.seed, damping=args.damping)
-    elif name == "tracking":
-        tracking.run(out, controller=args.controller, seed=args.seed)
-    elif name == "docking":
-        docking.run(
-            out,
-            compliance=args.compliance,
-            misalignment=args.misalignment,
-            seed=args.seed,
-            motion=args.controller,
-        )
-    elif name == "table2":
-        tables.table2(
-            out, seeds=tuple(range(args.seed, args.seed + args.repetitions)), damping=args.damping
-        )
-    elif name == "table3":
-        tables.table3(out, seeds=tuple(range(args.seed, args.seed + args.repetitions)))
-    return 0
-
-
 def _cmd_bench(args: argparse.Namespace) -> int:
     script = BENCH_DIR / f"{args.name.replace('-', '_')}.py"
     if args.name.startswith("_") or not script.is_file():
@@ -153,19 +118,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     _add_run_options(p)
     handlers["console"] = _cmd_console
 
-    p = sub.add_parser("experiment", help="run one of the paper's experiments headless")
-    p.add_argument(
-        "name", choices=("admittance-step", "response", "tracking", "docking", "table2", "table3")
-    )
-    p.add_argument("--out", required=True, help="output directory")
-    _add_run_options(p, scenario=False)
-    p.add_argument("--axis", default="z", choices=("x", "y", "z", "rx", "ry", "rz"))
-    p.add_argument("--wrench", type=float, default=20.0, help="step value [N or N*m]")
-    p.add_argument("--duration", type=float, default=10.0, help="[s]")
-    p.add_argument("--alpha-form", default="paper", choices=("paper", "normalised"))
-    p.add_argument("--compliance", default="on", choices=("on", "off"))
-    p.add_argument("--repetitions", type=int, default=5)
-    handlers["experiment"] = _cmd_experiment
+    handlers["experiment"] = add_experiment_parser(sub)
 
     p = sub.add_parser("demo", help="headless docking run with a one-screen summary")
     p.add_argument("--out", default="out/demo")

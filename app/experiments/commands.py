@@ -1,0 +1,230 @@
+"""``stewart-dock experiment NAME``: one argparse subparser per experiment, with only its options.
+
+Each experiment is an :class:`Experiment`: its name, a help line, a function that adds the
+options it uses, and a function that runs it from the parsed arguments. The options every
+experiment takes (``--out`` today) come from :func:`add_common_options`, the one place to add
+more of them (a preset file, a recording path, a robot). An option that belongs to another
+experiment, or to none, is refused by the experiment's parser with a message naming it and the
+experiment's own options, exit code 2, before anything runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from app.loop_config import MOTION_CONTROLLERS
+
+ALPHA_FORMS = ("paper", "normalised")
+DAMPINGS = ("variable", "fixed")
+
+
+class ExperimentParser(argparse.ArgumentParser):
+    """An experiment's parser: a leftover option is an error naming it, not passed upward.
+
+    argparse hands a subparser's unrecognised arguments back to the top-level parser, whose
+    message ("unrecognized arguments") does not say which experiment refused what. Here the
+    experiment's own parser refuses them (exit code 2) and lists what it accepts.
+    """
+
+    def parse_known_args(self, args=None, namespace=None):
+        namespace, extras = super().parse_known_args(args, namespace)
+        if extras:
+            name = self.prog.rsplit(" ", 1)[-1]
+            refused = [a.split("=", 1)[0] for a in extras if a.startswith("-")] or extras
+            own = sorted(
+                s for a in self._actions for s in a.option_strings if s not in ("-h", "--help")
+            )
+            self.error(
+                f"{', '.join(refused)} does not apply to the {name} experiment "
+                f"(its options: {', '.join(own)})"
+            )
+        return namespace, extras
+
+
+def add_common_options(p: argparse.ArgumentParser) -> None:
+    """The options every experiment takes. Add options common to all experiments here."""
+    p.add_argument("--out", required=True, help="output directory")
+
+
+def _seed(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seed", type=int, default=0, help="noise seed (of the first run)")
+
+
+def _repetitions(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--repetitions", type=int, default=5, help="seeds seed .. seed + n - 1")
+
+
+def _damping(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--damping", default="variable", choices=DAMPINGS)
+
+
+def _alpha_form(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--alpha-form",
+        default="paper",
+        choices=ALPHA_FORMS,
+        help="alpha of Eq. 9 as written, or per axis with a force scale",
+    )
+
+
+def _controller(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--controller", default="arsmc", choices=MOTION_CONTROLLERS)
+
+
+def _seeds(args: argparse.Namespace) -> tuple[int, ...]:
+    return tuple(range(args.seed, args.seed + args.repetitions))
+
+
+def _opts_admittance_step(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--axis", default="z", choices=("x", "y", "z", "rx", "ry", "rz"))
+    p.add_argument("--wrench", type=float, default=20.0, help="step value [N or N*m]")
+    p.add_argument("--order", default="fractional", choices=("fractional", "integer"))
+    _damping(p)
+    p.add_argument("--duration", type=float, default=10.0, help="[s]")
+    _alpha_form(p)
+
+
+def _run_admittance_step(args: argparse.Namespace) -> None:
+    from app.experiments import admittance_step
+
+    summary = admittance_step.run(
+        axis=args.axis,
+        wrench=args.wrench,
+        order=args.order,
+        damping=args.damping,
+        duration=args.duration,
+        out_dir=Path(args.out),
+        alpha_form=args.alpha_form,
+    )
+    for key in ("rise_time_s", "overshoot_pct", "settling_time_s", "final_value"):
+        print(f"  {key:<20} {summary.get(key)}")
+
+
+def _opts_response(p: argparse.ArgumentParser) -> None:
+    _seed(p)
+    _damping(p)
+    _alpha_form(p)
+
+
+def _run_response(args: argparse.Namespace) -> None:
+    from app.experiments import response
+
+    response.run(Path(args.out), seed=args.seed, damping=args.damping, alpha_form=args.alpha_form)
+
+
+def _opts_tracking(p: argparse.ArgumentParser) -> None:
+    _controller(p)
+    _seed(p)
+
+
+def _run_tracking(args: argparse.Namespace) -> None:
+    from app.experiments import tracking
+
+    tracking.run(Path(args.out), controller=args.controller, seed=args.seed)
+
+
+def _opts_docking(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--compliance", default="on", choices=("on", "off"))
+    p.add_argument(
+        "--misalignment",
+        default=None,
+        help="X,Z,RX,RY,RZ of the fixed segment [mm, mm, deg, deg, deg]",
+    )
+    _controller(p)
+    _seed(p)
+
+
+def _run_docking(args: argparse.Namespace) -> None:
+    from app.experiments import docking
+
+    docking.run(
+        Path(args.out),
+        compliance=args.compliance,
+        misalignment=args.misalignment,
+        seed=args.seed,
+        motion=args.controller,
+    )
+
+
+def _opts_table2(p: argparse.ArgumentParser) -> None:
+    _seed(p)
+    _repetitions(p)
+    _damping(p)
+    _alpha_form(p)
+
+
+def _run_table2(args: argparse.Namespace) -> None:
+    from app.experiments import tables
+
+    tables.table2(
+        Path(args.out), seeds=_seeds(args), damping=args.damping, alpha_form=args.alpha_form
+    )
+
+
+def _opts_table3(p: argparse.ArgumentParser) -> None:
+    _seed(p)
+    _repetitions(p)
+
+
+def _run_table3(args: argparse.Namespace) -> None:
+    from app.experiments import tables
+
+    tables.table3(Path(args.out), seeds=_seeds(args))
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One ``stewart-dock experiment`` subcommand."""
+
+    name: str
+    help: str
+    add_options: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], None]
+
+
+EXPERIMENTS: tuple[Experiment, ...] = (
+    Experiment(
+        "admittance-step",
+        "the admittance law alone under an ideal step wrench",
+        _opts_admittance_step,
+        _run_admittance_step,
+    ),
+    Experiment(
+        "response", "step response of the whole robot (Fig. 8)", _opts_response, _run_response
+    ),
+    Experiment(
+        "tracking", "tracking under an unknown force (Fig. 9)", _opts_tracking, _run_tracking
+    ),
+    Experiment("docking", "segment docking end to end (Figs. 10-12)", _opts_docking, _run_docking),
+    Experiment("table2", "Table 2 over seeds, beside the paper", _opts_table2, _run_table2),
+    Experiment("table3", "Table 3 over seeds, beside the paper", _opts_table3, _run_table3),
+)
+
+
+def add_experiment_parser(sub) -> Callable[[argparse.Namespace], int]:
+    """Add ``experiment`` and one subparser per experiment to the top-level ``sub`` (the
+    result of ``add_subparsers``); returns the handler of the ``experiment`` command."""
+    p = sub.add_parser("experiment", help="run one of the paper's experiments headless")
+    names = p.add_subparsers(
+        dest="name", required=True, metavar="NAME", parser_class=ExperimentParser
+    )
+    for exp in EXPERIMENTS:
+        q = names.add_parser(exp.name, help=exp.help, description=exp.help)
+        add_common_options(q)
+        exp.add_options(q)
+        q.set_defaults(experiment=exp)
+    return run_experiment
+
+
+def run_experiment(args: argparse.Namespace) -> int:
+    """Run the experiment the parsed arguments name; 0 when it ran."""
+    args.experiment.run(args)
+    sys.stdout.flush()
+    return 0
+
+
+__all__ = ["EXPERIMENTS", "Experiment", "ExperimentParser", "add_common_options"]
