@@ -6,12 +6,16 @@ face 0.25 deg on K_P = 8 N*m/deg, the same relative size as 20 N on 8 N/mm). The
 signal is the actual end-face displacement on that axis (plant, not the admittance state).
 
 Metrics per run (control/step_metrics): rise time 10-90 % (the "response speed"), time to
-peak, overshoot, 2 % settling time, against the admittance law's static value Q / K_P.
-``damping`` (variable: Eq. 10's K_D(alpha); fixed: K_Dc) and ``alpha_form`` (paper: Eq. 9's
-tanh(Q^T Q); normalised: per axis tanh((Q_i / f_i)^2)) choose the admittance law's reading;
-the robot, its controller and the noise are the same for every reading. Improvement rates as the
-paper defines them, fractional relative to integer order: speed = (t_int - t_frac) / t_int,
-overshoot = (OS_frac - OS_int) / OS_int.
+peak, overshoot, 2 % settling time, against the admittance law's static value Q / K_P. The
+robot does not end exactly there: under ARSMC (no integral action, k c = 40 N/mm per leg)
+the legs give way under the step's extra load, and the face ends 6-7 % beyond Q / K_P
+(measured), so a 2 % band around Q / K_P is never entered. Each run therefore also reports
+its end value (the mean of the last ``END_WINDOW``) over Q / K_P and its 2 % settling time
+around that end value. ``damping`` (variable: Eq. 10's K_D(alpha); fixed: K_Dc) and
+``alpha_form`` (paper: Eq. 9's tanh(Q^T Q); normalised: per axis tanh((Q_i / f_i)^2)) choose
+the admittance law's reading; the robot, its controller and the noise are the same for every
+reading. Improvement rates as the paper defines them, fractional relative to integer order:
+speed = (t_int - t_frac) / t_int, overshoot = (OS_frac - OS_int) / OS_int.
 """
 
 from __future__ import annotations
@@ -30,9 +34,10 @@ from app.experiments.recording import (
 )
 from app.loop import DockingLoop, LoopConfig
 from control.admittance import AdmittanceParams
-from control.step_metrics import peak_time, step_metrics
+from control.step_metrics import peak_time, settling_time, step_metrics
 
 CASES = (("z", 2, 20.0), ("rz", 5, 2.0))
+END_WINDOW = 0.5  # [s] the record's end value: the mean displacement over its last 0.5 s
 ORDERS = ("fractional", "integer")
 
 
@@ -106,12 +111,15 @@ def run(
             final = value / k_p
             sel = t >= t_step
             m = step_metrics(t[sel] - t_step, y[sel], final)
+            end = float(np.mean(y[t >= t[-1] - END_WINDOW]))
             unit, scale = ("mm", 1e3) if axis < 3 else ("deg", np.degrees(1.0))
             summary["runs"][f"{name}_{order}"] = {
                 "rise_time_s": m.rise_time_s,
                 "peak_time_s": peak_time(t[sel] - t_step, y[sel], final),
                 "overshoot_pct": m.overshoot_pct,
                 "settling_time_s": m.settling_time_s,
+                "settling_to_end_value_s": settling_time(t[sel] - t_step, y[sel], end),
+                "end_value_ratio": end / final,
                 "final_value": final * scale,
                 "final_unit": unit,
                 "measured_end_value": float(y[-1] * scale),
@@ -134,7 +142,13 @@ def run(
         )
         for order in ORDERS:
             summary[f"{name}_{order}_rise_time_s"] = runs[f"{name}_{order}"]["rise_time_s"]
-            for metric in ("peak_time_s", "overshoot_pct", "settling_time_s"):
+            for metric in (
+                "peak_time_s",
+                "overshoot_pct",
+                "settling_time_s",
+                "settling_to_end_value_s",
+                "end_value_ratio",
+            ):
                 summary[f"{name}_{order}_{metric}"] = runs[f"{name}_{order}"][metric]
     summary["paper"] = {
         "z_speed_improvement_pct": 51.16,

@@ -37,8 +37,9 @@ def table2(
 ) -> dict:
     """Table 2 for one reading of the admittance law (``damping`` x ``alpha_form``): the
     response experiment over ``seeds``, the means of the improvement rates and of each run's
-    rise time, time to peak, overshoot and 2 % settling time (a settling time is reported only
-    if every seed settled within the record)."""
+    rise time, time to peak, overshoot, 2 % settling time (around Q / K_P and around the
+    run's own end value) and end value over Q / K_P (a settling time is reported only if every
+    seed settled within the record; overshoot and settling are relative to Q / K_P)."""
     out = out_dir(out)
     runs = []
     for seed in seeds:
@@ -57,7 +58,14 @@ def table2(
         "rz_speed_improvement_pct",
         "rz_overshoot_change_pct",
     ]
-    metrics = ("rise_time_s", "peak_time_s", "overshoot_pct", "settling_time_s")
+    metrics = (
+        "rise_time_s",
+        "peak_time_s",
+        "overshoot_pct",
+        "settling_time_s",
+        "settling_to_end_value_s",
+        "end_value_ratio",
+    )
     run_keys = [
         f"{axis}_{order}_{m}"
         for axis in ("z", "rz")
@@ -66,7 +74,7 @@ def table2(
     ]
     means = {k: _mean(r[k] for r in runs) for k in keys + run_keys}
     for k in run_keys:
-        if k.endswith("settling_time_s") and any(r[k] is None for r in runs):
+        if "settling" in k and any(r[k] is None for r in runs):
             means[k] = None  # some seed had not settled by the end of its record
     summary = {
         "seeds": list(seeds),
@@ -92,8 +100,8 @@ def table2(
     lines += [
         "",
         "| run (mean) | rise time 10-90 % [s] | time to peak [s] | overshoot [%] "
-        "| settling time 2 % [s] |",
-        "|---|---|---|---|---|",
+        "| settling time 2 % [s] | settling 2 % of the end value [s] | end value / (Q/K_P) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for axis, label in (("z", "Z, 20 N"), ("rz", "RZ, 2 N*m")):
         for order in ("fractional", "integer"):
