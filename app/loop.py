@@ -17,11 +17,12 @@ Per tick (sim time exact: ``control_dt`` per tick, ``n_sub`` plant substeps of `
    evaluation: over 0.1 mm (or 1e-4 rad) the gravity load per leg (137 N at home) changes by at
    most 0.10 N and the leg-space inertia by 1.2e-4 of itself, against 15 N of leg friction
    and a 4 % payload error the controller does not model;
-6. ``n_sub`` plant substeps: the motion controller (ARSMC or the inverse-dynamics baseline) runs
+6. ``n_sub`` plant substeps: the motion controller (ARSMC, the inverse-dynamics baseline or
+   the stiff position servo of control/position_servo.py) runs
    at the plant rate, as a servo drive's lower computer does, on the 5 ms leg reference
    extrapolated to second order; contact (robot/contact) and the injected wrench act at the
-   end face; the docking phase (robot/docking_state) is updated. In the common case (ARSMC,
-   no latched fault, no motion blend) each substep is one compiled call
+   end face; the docking phase (robot/docking_state) is updated. In the common case (ARSMC
+   or the position servo, no latched fault, no motion blend) each substep is one compiled call
    (app/substep_kernel.py) inside ``StewartPlant.run_steps``; the first substep it does not
    pass, and every other case, runs on the general path, substep by substep, with the same
    arithmetic (the two paths agree to the bit: tests/app/test_gated_arsmc.py).
@@ -63,13 +64,20 @@ from app.safety import (
     substep_violation,
 )
 from app.scenarios import Scenario, ScenarioError, make
-from app.substep_kernel import substep_forces, substep_references
+from app.substep_kernel import (
+    MOTION_ARSMC,
+    MOTION_POSITION,
+    substep_forces,
+    substep_references,
+)
 from app.tuning import GAIN_RAMP_TICKS, blended_admittance, merged_admittance
 from app.world import DockingCell
 from control.admittance import AdmittanceController, AdmittanceParams
 from control.arsmc import ArsmcController, ArsmcParams, kernel_gains
 from control.errors import ControlError, SensorDataError
 from control.inverse_dynamics import InverseDynamicsParams, inverse_dynamics_step
+from control.position_servo import PositionServo, PositionServoParams
+from control.position_servo import kernel_gains as position_gains
 from control.sensed_admittance import sense_and_admit, sensed_admittance_step
 from control.sensing import SensingParams, SensingPipeline, sensing_model, sensing_step
 from control.sensing import initial_state as sensing_initial_state
@@ -93,6 +101,7 @@ from robot.reachability import check_pose
 from robot.sensor import SensorParams, SixAxisSensor
 
 MOTION_BLEND_TIME = 0.2  # [s] a switch of motion controller blends the two leg forces
+_BATCHED = ("arsmc", "position")  # the motion controllers of the compiled substep
 
 _ZERO6 = np.zeros(6)
 _ZERO6.setflags(write=False)
@@ -151,6 +160,7 @@ class DockingLoop:
         admittance: AdmittanceParams | None = None,
         arsmc: ArsmcParams | None = None,
         inverse_dynamics: InverseDynamicsParams | None = None,
+        position: PositionServoParams | None = None,
     ):
         self.config = config or LoopConfig()
         cfg = self.config
@@ -169,6 +179,8 @@ class DockingLoop:
         self._arsmc_gains = (None, None)  # (params, kernel_gains array) of the batched path
         self.inverse_dynamics = inverse_dynamics or InverseDynamicsParams.paper_defaults()
         self.nominal = NominalModel(self.geometry, cache_tolerance=1e-4)
+        self.position = PositionServo(position or self._commissioned_position_servo())
+        self._position_gains = np.array(position_gains(self.position.params, cfg.plant_dt))
         self.contact = ContactModel(self.cell.segments)
         self.docking_params = DockingParams.for_geometry(
             self.cell.segments, force_limit=self.config.collision_limit
@@ -252,6 +264,7 @@ class DockingLoop:
         self._blend = None
         self._adm_ramp = None
         self.arsmc.reset()
+        self.position.reset()
         self.injector.reset()
         self._pending_injections = sorted(scenario.injections, key=lambda i: i.t)
         self._pending_releases = sorted(scenario.release_at)
@@ -638,6 +651,20 @@ class DockingLoop:
             warm.lengths, warm.rates, warm.lengths, warm.rates, warm.accelerations,
             dyn.gravity_forces, self.config.plant_dt,
         )  # fmt: skip
+        PositionServo(self.position.params).step(
+            warm.lengths, warm.rates, warm.lengths, warm.rates, dyn.gravity_forces,
+            self.config.plant_dt,
+        )  # fmt: skip
+
+    def _commissioned_position_servo(self) -> PositionServoParams:
+        """The position servo as commissioned on this robot: its gains designed for the mean
+        diagonal of the nominal leg-space inertia at home (control/position_servo.py), its
+        force limit the legs' rated force."""
+        g = self.geometry
+        inertia = self.nominal.leg_dynamics(g.home_position, np.eye(3)).inertia
+        return PositionServoParams(
+            inertia=float(np.mean(np.diag(inertia))), force_limit=float(g.max_leg_force)
+        )
 
     def _warm_batched(self, warm: LegReference) -> None:
         """Compile (or load) the batched substep's kernel now, for both kinds of plant state
@@ -649,7 +676,7 @@ class DockingLoop:
         u_ff = self.nominal.leg_dynamics(warm.p, warm.R).gravity_forces
         for q, v in ((st.q, st.v), (st.q.copy(), st.v.copy())):
             substep_forces(
-                fc.legs_at, fc.l0, fc.bounds, *rows, warm.accelerations, u_ff, gains,
+                fc.legs_at, fc.l0, fc.bounds, *rows, warm.accelerations, u_ff, MOTION_ARSMC, gains,
                 self.injector.wrenches([0.0] * n), *self.plant.force_constants, *fc.contact,
                 fc.thresholds, fc.seat_tolerance, self.arsmc.state.m_hat.copy(), np.empty((2, 6)),
                 np.zeros(3, np.int64), np.empty(fc.out_size), np.empty(fc.n_pins, np.bool_),
@@ -667,7 +694,7 @@ class DockingLoop:
         substep_references(ref.lengths, ref.rates, ref.accelerations, taus, half_squares, rows)
         lengths, rates = rows
         start, contact = 0, None
-        if self._safe_hold is None and self._blend is None and self.motion == "arsmc":
+        if self._safe_hold is None and self._blend is None and self.motion in _BATCHED:
             try:
                 start, contact = self._batched_substeps(ref, dyn, t0, lengths, rates)
             except PlantDivergedError:
@@ -692,7 +719,8 @@ class DockingLoop:
         return (contact.wrench if contact is not None else _ZERO6), contact
 
     def _batched_substeps(self, ref: LegReference, dyn, t0: float, lengths, rates):
-        """The substeps of the common case (ARSMC, no latched fault, no blend) in
+        """The substeps of the common case (ARSMC or the position servo, no latched fault, no
+        blend) in
         :meth:`robot.plant.StewartPlant.run_steps`, each one compiled call
         (app/substep_kernel.py), until done or until one the kernel does not pass, which is
         left to the general path. Returns (substeps taken, the last one's ContactResult)."""
@@ -700,19 +728,24 @@ class DockingLoop:
         if fc is None:
             return 0, None
         n, h = cfg.n_sub, cfg.plant_dt
-        params, gains = self._arsmc_gains
-        if params is not ctl.params:  # retuned: the gains of the new parameters
-            gains = np.array(kernel_gains(ctl.params, h))
-            self._arsmc_gains = (ctl.params, gains)
+        if self.motion == "position":
+            motion, servo = MOTION_POSITION, self.position
+            gains, m_hat = self._position_gains, servo.state.integral.copy()
+        else:
+            motion = MOTION_ARSMC
+            params, gains = self._arsmc_gains
+            if params is not ctl.params:  # retuned: the gains of the new parameters
+                gains = np.array(kernel_gains(ctl.params, h))
+                self._arsmc_gains = (ctl.params, gains)
+            m_hat = ctl.state.m_hat.copy()
         injected = self.injector.wrenches([t0 + k * h for k in range(n)])
-        m_hat = ctl.state.m_hat.copy()
         commanded = np.empty((2, 6))
         # [phase code, the code before the last substep taken, substeps taken]
         phase = np.array([PHASE_CODE[self.phase], PHASE_CODE[self.phase], 0])
         out, engaged, scalars = np.empty(fc.out_size), np.empty(fc.n_pins, np.bool_), np.empty(5)
         forces = partial(
             substep_forces, fc.legs_at, fc.l0, fc.bounds, lengths, rates, ref.accelerations,
-            dyn.gravity_forces, gains, injected, *self.plant.force_constants, *fc.contact,
+            dyn.gravity_forces, motion, gains, injected, *self.plant.force_constants, *fc.contact,
             fc.thresholds, fc.seat_tolerance, m_hat, commanded, phase, out, engaged, scalars,
         )  # fmt: skip
         self._batch_command = (commanded, lengths, rates, phase)
@@ -729,8 +762,12 @@ class DockingLoop:
             passed = int(phase[2])
             if passed:
                 u, s = commanded[0].copy(), commanded[1].copy()
-                ctl.commit(m_hat, s)
-                self._u, self._sliding = u, s
+                if motion == MOTION_POSITION:
+                    servo.commit(m_hat, s)
+                    self._u = u
+                else:
+                    ctl.commit(m_hat, s)
+                    self._u, self._sliding = u, s
                 self.last_command = (u, lengths[passed - 1], rates[passed - 1])
         if not taken:
             return 0, None
@@ -779,6 +816,8 @@ class DockingLoop:
             u = self.arsmc.step(x, x_dot, l_d, ld_dot, ref.accelerations, dyn.gravity_forces, h)
             self._sliding = self.arsmc.s
             return u
+        if motion == "position":
+            return self.position.step(x, x_dot, l_d, ld_dot, dyn.gravity_forces, h)
         return inverse_dynamics_step(
             self.inverse_dynamics,
             x,

@@ -13,7 +13,7 @@ import numpy as np
 from app.safety import SafetyParams
 from app.world import Misalignment
 
-MOTION_CONTROLLERS = ("arsmc", "inverse-dynamics")
+MOTION_CONTROLLERS = ("arsmc", "inverse-dynamics", "position")
 
 
 class LoopError(ValueError):

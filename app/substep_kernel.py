@@ -1,16 +1,17 @@
 """The docking loop's 1 ms substep in its common case, as one compiled call.
 
-Per substep the loop checks the measured legs and the leg reference, runs ARSMC, checks its
-forces (app/safety.py's gate), evaluates the pin/hole/face contact at the state the step
-starts from, adds the injected wrench, turns it all into the plant's generalized forces and
-advances the docking phase. :func:`substep_forces` runs the compiled functions that do each
-of these, in that order (:func:`app.gated_arsmc.gated_arsmc`,
+Per substep the loop checks the measured legs and the leg reference, runs the motion
+controller (ARSMC or the position servo: ``motion``), checks its forces (app/safety.py's
+gate), evaluates the pin/hole/face contact at the state the step starts from, adds the
+injected wrench, turns it all into the plant's generalized forces and advances the docking
+phase. :func:`substep_forces` runs the compiled functions that do each of these, in that order
+(:func:`app.gated_arsmc.gated_arsmc` or :func:`app.gated_position.gated_position`,
 :func:`robot.contact_step.contact_step_forces`, :func:`robot.docking_state.next_phase_code`)
 for :meth:`robot.plant.StewartPlant.run_steps`, which then integrates the step. The loop
-uses it with ARSMC, no latched fault and no motion blend; the first substep it refuses (any
-gate check not passed, a non-finite force) is left untaken, and the loop's general path
-takes it from the untouched state and names the fault. Same arithmetic as the general path,
-so the same states to the bit (tests/app/test_gated_arsmc.py).
+uses it with ARSMC or the position servo, no latched fault and no motion blend; the first
+substep it refuses (any gate check not passed, a non-finite force) is left untaken, and the
+loop's general path takes it from the untouched state and names the fault. Same arithmetic as
+the general path, so the same states to the bit (tests/app/test_gated_arsmc.py).
 """
 
 from __future__ import annotations
@@ -19,11 +20,13 @@ import numpy as np
 from numba import njit
 
 from app.gated_arsmc import OK, gated_arsmc
+from app.gated_position import gated_position
 from robot.contact_kernel import N_FIXED_OUT
 from robot.contact_step import contact_step_forces
 from robot.docking_state import next_phase_code
 
 REFUSED_FORCES = 4  # the gate passed but the plant would refuse the forces (non-finite)
+MOTION_ARSMC, MOTION_POSITION = 0, 1  # the motion controller a batch runs (``motion``)
 
 
 @njit(cache=True, nogil=True)
@@ -35,6 +38,7 @@ def substep_forces(
     rates: np.ndarray,
     accelerations: np.ndarray,
     u_ff: np.ndarray,
+    motion: int,
     gains: np.ndarray,
     injected: np.ndarray,
     layout: np.ndarray,
@@ -47,7 +51,7 @@ def substep_forces(
     R_fixed: np.ndarray,
     thresholds: np.ndarray,
     seat_tolerance: float,
-    m_hat: np.ndarray,
+    motion_state: np.ndarray,
     commanded: np.ndarray,
     phase: np.ndarray,
     out: np.ndarray,
@@ -70,28 +74,38 @@ def substep_forces(
     Inputs: ``legs_at`` int64 [first leg q index, first leg v index, stride] and ``l0`` (6,)
     the leg lengths at zero stroke [m] (leg length = l0 + prismatic q); the gate's
     ``bounds``; the substep references ``lengths``, ``rates`` (n, 6) [m, m/s] and the tick's
-    ``accelerations`` (6,) [m/s^2]; the feed-forward ``u_ff`` (6,) [N]; ARSMC ``gains`` (7,)
-    (:func:`control.arsmc.kernel_gains`); ``injected`` (n, 6) [N, N*m]; the plant's force
-    constants (layout ... face); the contact's (consts, p_fixed, R_fixed); the phase
+    ``accelerations`` (6,) [m/s^2]; the feed-forward ``u_ff`` (6,) [N]; the ``motion``
+    controller (MOTION_ARSMC or MOTION_POSITION) and its ``gains``: ARSMC's (7,)
+    (:func:`control.arsmc.kernel_gains`) or the position servo's (5,)
+    (:func:`control.position_servo.kernel_gains`); ``injected`` (n, 6) [N, N*m]; the plant's
+    force constants (layout ... face); the contact's (consts, p_fixed, R_fixed); the phase
     ``thresholds`` (:func:`robot.docking_state.phase_thresholds`) and the seat tolerance [m].
 
-    State, advanced only when taken: ``m_hat`` (6,) ARSMC's estimate; ``phase`` int64 (3,)
+    State, advanced only when taken: ``motion_state`` (6,), ARSMC's estimate Mhat [kg] or the
+    position servo's error integral [m*s]; ``phase`` int64 (3,)
     [docking phase code, the code before the last substep taken, substeps taken (k + 1 of
     the last one)]. Outputs when taken: ``commanded`` (2, 6) the leg forces [N] and ARSMC's
-    s [m/s]; ``out``, ``engaged`` (robot.contact_kernel's) and ``scalars`` (5,) [status,
-    gap, max force, energy, OK] of the contact at this state; tau, legs, stops, wrench as
-    ``robot.plant.StewartPlant.run_steps`` wants. Refused (False): ``scalars[4]`` is the
-    first gate check not passed (app.gated_arsmc's codes) or REFUSED_FORCES, and nothing
-    else but the scratch of tau ... wrench is written.
+    s [m/s] or the servo's position error [m]; ``out``, ``engaged`` (robot.contact_kernel's)
+    and ``scalars`` (5,) [status, gap, max force, energy, OK] of the contact at this state;
+    tau, legs, stops, wrench as ``robot.plant.StewartPlant.run_steps`` wants. Refused
+    (False): ``scalars[4]`` is the first gate check not passed (app.gated_arsmc's codes) or
+    REFUSED_FORCES, and nothing else but the scratch of tau ... wrench is written.
     """
     iq, iv, stride = legs_at[0], legs_at[1], legs_at[2]
     x = l0 + q[iq : iq + 6 * stride : stride]  # as StewartPlant.leg_lengths
     x_dot = v[iv : iv + 6 * stride : stride].copy()
     u, s, m_new = np.empty(6), np.empty(6), np.empty(6)
-    status = gated_arsmc(
-        bounds, x, x_dot, lengths[k], rates[k], accelerations, u_ff, m_hat, np.zeros(6),
-        gains[0], gains[1], gains[2], gains[3], gains[4], gains[5], gains[6], u, s, m_new,
-    )  # fmt: skip
+    if motion == MOTION_POSITION:
+        status = gated_position(
+            bounds, x, x_dot, lengths[k], rates[k], u_ff, motion_state, np.zeros(6), gains,
+            u, s, m_new,
+        )  # fmt: skip
+    else:
+        status = gated_arsmc(
+            bounds, x, x_dot, lengths[k], rates[k], accelerations, u_ff, motion_state,
+            np.zeros(6), gains[0], gains[1], gains[2], gains[3], gains[4], gains[5], gains[6],
+            u, s, m_new,
+        )  # fmt: skip
     if status != OK:
         scalars[4] = status
         return False
@@ -109,7 +123,7 @@ def substep_forces(
     phase[1] = phase[0]
     phase[0] = next_phase_code(phase[0], f_max, depth, engaged_k, seated, thresholds)
     phase[2] = k + 1
-    m_hat[:] = m_new
+    motion_state[:] = m_new
     commanded[0] = u
     commanded[1] = s
     out[:] = out_k
@@ -138,4 +152,10 @@ def substep_references(
             out[1, k, j] = rates[j] + tau * accelerations[j]
 
 
-__all__ = ["REFUSED_FORCES", "substep_forces", "substep_references"]
+__all__ = [
+    "MOTION_ARSMC",
+    "MOTION_POSITION",
+    "REFUSED_FORCES",
+    "substep_forces",
+    "substep_references",
+]
