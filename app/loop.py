@@ -179,6 +179,10 @@ class DockingLoop:
         self._arsmc_gains = (None, None)  # (params, kernel_gains array) of the batched path
         self.inverse_dynamics = inverse_dynamics or InverseDynamicsParams.paper_defaults()
         self.nominal = NominalModel(self.geometry, cache_tolerance=1e-4)
+        # the plant's own leg-space inertia (true payload), reported beside ARSMC's estimate
+        self._true_model = NominalModel(
+            self.geometry, self.plant.params.gravity, 1e-4, payload=self.plant.payload
+        )
         self.position = PositionServo(position or self._commissioned_position_servo())
         self._position_gains = np.array(position_gains(self.position.params, cfg.plant_dt))
         self.contact = ContactModel(self.cell.segments)
@@ -572,6 +576,7 @@ class DockingLoop:
             pin_lateral_max=_largest(contact.pin_lateral_force) if contact is not None else 0.0,
             pin_depths=contact.insertion_depth if contact is not None else np.zeros(6),
             phase=self.phase.value,
+            inertia_true=self._true_inertia(),
         )
 
     def _backoff_done(self) -> bool:
@@ -655,6 +660,16 @@ class DockingLoop:
             warm.lengths, warm.rates, warm.lengths, warm.rates, dyn.gravity_forces,
             self.config.plant_dt,
         )  # fmt: skip
+
+    def _true_inertia(self) -> np.ndarray:
+        """The diagonal of the plant's leg-space mass matrix S^T M S (true payload) at the
+        platform's pose [kg] (cached within 0.1 mm, as the nominal model); NaN if the pose
+        has no terms (a diverged plant)."""
+        try:
+            inertia = self._true_model.leg_dynamics(*self.plant.platform_pose()).inertia
+        except RobotError:
+            return _ZERO6 * np.nan
+        return np.diag(inertia).copy()
 
     def _commissioned_position_servo(self) -> PositionServoParams:
         """The position servo as commissioned on this robot: its gains designed for the mean

@@ -83,3 +83,4 @@ class TickRecord(NamedTuple):
     pin_lateral_max: float
     pin_depths: np.ndarray
     phase: str
+    inertia_true: np.ndarray | None = None  # (6,) the plant's own leg-space inertia diagonal [kg]

@@ -89,6 +89,7 @@ class Snapshot:
     tracking_error: Vec6 = ZERO6
     sliding: Vec6 = ZERO6
     inertia_estimate: Vec6 = ZERO6
+    inertia_true: Vec6 = ZERO6  # the plant's own leg-space inertia diagonal [kg]
     # docking
     docking_phase: str = "approach"
     contact_force_max: float = 0.0

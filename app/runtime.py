@@ -100,6 +100,7 @@ def snapshot_of(loop: DockingLoop, stats: PacingStats | None = None) -> Snapshot
             tracking_error=_t6(r.face_reference - r.face_actual),
             sliding=_t6(r.sliding),
             inertia_estimate=_t6(r.inertia_estimate),
+            inertia_true=_t6(r.inertia_true),
             contact_force_max=float(r.contact_force_max),
             pin_depths=_t6(r.pin_depths),
         )

@@ -40,6 +40,7 @@ from robot.errors import RobotError
 from robot.geometry import StewartGeometry
 from robot.kinematics import jacobian
 from robot.pin_model import ChainModel
+from robot.plant_params import PayloadSpec
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,9 @@ class NominalModel:
     Args:
         geometry: the platform.
         gravity: world gravity the controller assumes [m/s^2].
+        payload: the load it assumes; None is the nominal payload (what the controllers are
+            told). Given the plant's true payload, the terms are the plant's own (used to
+            report the true leg-space inertia beside ARSMC's estimate, never to control).
         cache_tolerance: poses whose position [m] and rotation-matrix entries differ from the
             cached one by at most this reuse the cached terms; 0 means exact match only.
     """
@@ -98,12 +102,13 @@ class NominalModel:
         geometry: StewartGeometry,
         gravity=(0.0, 0.0, -9.81),
         cache_tolerance: float = 0.0,
+        payload: PayloadSpec | None = None,
     ):
         if not np.isfinite(cache_tolerance) or cache_tolerance < 0.0:
             raise RobotError(f"cache_tolerance must be >= 0, got {cache_tolerance}")
         self.geometry = geometry
         self.cache_tolerance = float(cache_tolerance)
-        self._chain = ChainModel(geometry, gravity=gravity)
+        self._chain = ChainModel(geometry, payload=payload, gravity=gravity)
         self._zero_v = np.zeros(self._chain.model.nv)
         self._prox = pin.ProximalSettings(1e-12, 0.0, 1)
         (self._consts,) = closed_chain_constants(self._chain)

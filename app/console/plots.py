@@ -58,7 +58,13 @@ CHARTS: tuple[Chart, ...] = (
     Chart("compliant offset x_e [mm, deg]", (Channel("x_e", AXES, scale=_AXIS_UNIT),)),
     Chart("tracking error [mm]", (Channel("tracking_error", LEGS, scale=_MM),)),
     Chart("sliding variable s [mm/s]", (Channel("sliding", LEGS, scale=_MM),)),
-    Chart("inertia estimate [kg]", (Channel("inertia_estimate", LEGS),)),
+    Chart(
+        "inertia estimate / true (dashed) [kg]",
+        (
+            Channel("inertia_estimate", LEGS),
+            Channel("inertia_true", tuple(f"{leg} true" for leg in LEGS), dash=True),
+        ),
+    ),
     Chart("leg forces [N]", (Channel("leg_forces", LEGS),)),
     Chart("stroke used [%]", (Channel("stroke_usage", LEGS, scale=100.0),), y_range=(-100, 100)),
 )

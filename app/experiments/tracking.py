@@ -5,8 +5,11 @@ No planned trajectory: the robot holds home while +20 N acts upward (F_Z) on the
 3 s, then -20 N for 3 s (the same force the sensor feels and the plant receives). The
 tracking error is the distance between the compliant reference of the end face (planned pose
 (+) x_e, what the admittance law asks for) and the actual end-face position of the plant.
-Both controllers get the same nominal model (robot/nominal.py: nominal payload, no friction);
-the plant has the true payload (+4 % mass, offset centre of mass) and leg friction.
+``inertia_at_bound_pct`` is the share of (tick, leg) samples in which ARSMC's inertia
+estimate sits at one of its bounds; the record also carries the plant's own leg-space inertia
+diagonal (``inertia_true``) beside the estimate. Both controllers get the same nominal model
+(robot/nominal.py: nominal payload, no friction); the plant has the true payload (+4 % mass,
+offset centre of mass) and leg friction.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ def simulate(controller: str, seed: int = 0, force: float = 20.0, progress: bool
     act = stack(records, "face_actual")
     err = np.linalg.norm(ref[:, :3] - act[:, :3], axis=1)
     i_peak = int(np.argmax(err))
+    m_hat, m_true = stack(records, "inertia_estimate"), stack(records, "inertia_true")
     summary = {
         "controller": controller,
         "seed": seed,
@@ -51,6 +55,9 @@ def simulate(controller: str, seed: int = 0, force: float = 20.0, progress: bool
         "peak_time_s": float(t[i_peak]),
         "rms_tracking_error_mm": float(np.sqrt(np.mean(err**2)) * 1e3),
         "peak_z_offset_mm": float(np.abs(stack(records, "x_e")[:, 2]).max() * 1e3),
+        "inertia_at_bound_pct": inertia_at_bound_pct(m_hat, loop.arsmc.params),
+        "inertia_estimate_final_kg": m_hat[-1].tolist(),
+        "inertia_true_mean_kg": m_true.mean(axis=0).tolist(),
         "faults": list(loop.faults),
         "sim_time_s": float(t[-1]),
         "wall_time_s": wall,
@@ -65,7 +72,17 @@ def simulate(controller: str, seed: int = 0, force: float = 20.0, progress: bool
         "tracking error [mm]": err * 1e3,
         "alpha_z": stack(records, "alpha")[:, 2],
     }
+    for i in range(6):
+        columns[f"inertia estimate L{i + 1} [kg]"] = m_hat[:, i]
+        columns[f"inertia true L{i + 1} [kg]"] = m_true[:, i]
     return summary, columns
+
+
+def inertia_at_bound_pct(m_hat: np.ndarray, params) -> float:
+    """The share of (tick, leg) samples of ARSMC's estimate ``m_hat`` (n, 6) [kg] that sit at
+    one of its bounds (within 1e-9 kg) [%]."""
+    at = (m_hat <= params.m_min + 1e-9) | (m_hat >= params.m_max - 1e-9)
+    return float(100.0 * np.mean(at))
 
 
 def run(out: Path, controller: str = "arsmc", seed: int = 0, progress: bool = True) -> dict:

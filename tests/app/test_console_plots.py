@@ -106,3 +106,14 @@ def test_status_line_names_state_timing_phase_and_faults():
     ):
         assert part in text, part
     assert "RTF -" in status_markdown(Snapshot(real_time_factor=math.nan))
+
+
+def test_inertia_chart_shows_the_true_inertia_beside_the_estimate():
+    snap = Snapshot(inertia_estimate=(10.0,) * 6, inertia_true=(70.0, 71, 72, 73, 74, 75.0))
+    plots = LivePlots(FakeGui())
+    plots.sample(snap)
+    data = dict(zip((c.title for c in CHARTS), plots.data(), strict=True))
+    series = data["inertia estimate / true (dashed) [kg]"]
+    assert len(series) == 13  # x, six estimates, six true values
+    assert [s[-1] for s in series[1:7]] == [10.0] * 6
+    assert [s[-1] for s in series[7:]] == pytest.approx([70.0, 71, 72, 73, 74, 75])
