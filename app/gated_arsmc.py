@@ -39,6 +39,7 @@ def gated_arsmc(
     gain: float,
     m_min: float,
     m_max: float,
+    dead_zone: float,
     u: np.ndarray,
     s: np.ndarray,
     m_new: np.ndarray,
@@ -53,7 +54,7 @@ def gated_arsmc(
     """
     if not all_inside_kernel(bounds, x, x_dot, l_d, ld_dot, zero):
         return STATE_OR_REFERENCE
-    args = (c, k, eta, half_a, gain, m_min, m_max)
+    args = (c, k, eta, half_a, gain, m_min, m_max, dead_zone)
     if not arsmc_legs(x, x_dot, l_d, ld_dot, l_dd, u_ff, m_hat, *args, u, s, m_new):
         return NON_FINITE
     if not all_inside_kernel(bounds, l_d, ld_dot, l_d, ld_dot, u):

@@ -236,6 +236,13 @@ class DockingLoop:
             saturation=SensorParams().measuring_range,
         )
 
+    def start_scenario(self, scenario: Scenario) -> None:
+        """Put the robot at rest at the start of a scenario built elsewhere (an experiment's
+        own trajectory), every state fresh (tick 0)."""
+        if not isinstance(scenario, Scenario):
+            raise LoopError(f"need a Scenario, got {type(scenario).__name__}")
+        self._start(scenario)
+
     def load_scenario(self, name: str, args: dict | None = None) -> None:
         """Put the robot at rest at the scenario's start, every state fresh (tick 0)."""
         scenario = make(name, self.cell, **(args or {}))

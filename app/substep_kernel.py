@@ -75,7 +75,7 @@ def substep_forces(
     the leg lengths at zero stroke [m] (leg length = l0 + prismatic q); the gate's
     ``bounds``; the substep references ``lengths``, ``rates`` (n, 6) [m, m/s] and the tick's
     ``accelerations`` (6,) [m/s^2]; the feed-forward ``u_ff`` (6,) [N]; the ``motion``
-    controller (MOTION_ARSMC or MOTION_POSITION) and its ``gains``: ARSMC's (7,)
+    controller (MOTION_ARSMC or MOTION_POSITION) and its ``gains``: ARSMC's (8,)
     (:func:`control.arsmc.kernel_gains`) or the position servo's (5,)
     (:func:`control.position_servo.kernel_gains`); ``injected`` (n, 6) [N, N*m]; the plant's
     force constants (layout ... face); the contact's (consts, p_fixed, R_fixed); the phase
@@ -104,7 +104,7 @@ def substep_forces(
         status = gated_arsmc(
             bounds, x, x_dot, lengths[k], rates[k], accelerations, u_ff, motion_state,
             np.zeros(6), gains[0], gains[1], gains[2], gains[3], gains[4], gains[5], gains[6],
-            u, s, m_new,
+            gains[7], u, s, m_new,
         )  # fmt: skip
     if status != OK:
         scalars[4] = status

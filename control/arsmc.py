@@ -47,8 +47,32 @@ eta = 5 N; a = 10 1/(mm/s) = 1e4 s/m. For Mhat in kg, Mhat' = upsilon s w means
 upsilon [kg/s / (mm/s * mm/s^2)] = [kg*s^2/mm^2] = 1e6 [kg*s^2/m^2], so upsilon = 100 ->
 1e8 kg*s^2/m^2 (a choice: reading Mhat in the paper's consistent N-mm mass unit, N*s^2/mm =
 1000 kg, would give 1e11; reading the gains as SI would give 100). M_min, M_max, Mhat0 are
-not in the paper: [1, 100] kg and 10 kg are our choice, of the order of the per-leg
-effective inertia of a 100 kg-class platform carrying the 52.68 kg segment.
+not in the paper: [1, 200] kg and 10 kg are our choice; the true per-leg effective inertia
+(the diagonal of the plant's leg-space mass matrix) is ~73 kg with the nominal payload and
+~97 kg with 50 % more, inside the bounds as the projection's guarantee needs.
+
+The adaptation made meaningful (issue 17; :meth:`ArsmcParams.paper_law` is the law as
+published). Measured with the paper's law (Upsilon = 100 in those units, 1e8 SI), the
+estimate sits at a bound in half of the tracking task's leg-ticks and the tracking error does
+not depend on it: holding still, |s| stands at up to ~1.4 mm/s on some legs (the friction
+and payload force the nominal model misses, which k s and eta balance), and that standing s
+times the noise in w (the reference acceleration FVDAC makes from the sensor noise) is a
+random walk of Mhat with a 1e5 kg/(m/s)^2 step per 1 ms. Two changes, both standard:
+
+- Upsilon's reading, from the adaptation's time scale. Near the surface s ~ Mtilde w / k,
+  so Mtilde' = -upsilon <w^2> Mtilde / k: the estimate converges with tau = k / (upsilon
+  <w^2>). On the leg-space exciting trajectory (app/experiments/adaptation.py: rest-to-rest
+  leg steps of up to 2 mm in 0.4 s, RMS x_d'' ~ 0.03 m/s^2, <w^2> ~ 1e-3 m^2/s^4), upsilon =
+  1e8 gives tau ~ 20 ms, as fast as the servo itself (1/c = 50 ms), and upsilon = 100 SI
+  gives ~6 h. We take upsilon = 0.5 kg*s^2/mm^2 = 5e5 kg*s^2/m^2: tau ~ 4 s, ten times
+  slower than the servo and a quarter of the 16 s run.
+- A dead zone on s (Slotine and Li, Applied Nonlinear Control, 8.4; Ioannou and Sun, Robust
+  Adaptive Control, 8.5): Mhat' = upsilon s_delta w with s_delta = s - delta sat(s / delta),
+  delta = 1.5 mm/s, just above the largest |s| measured holding still under the sensor's
+  noise (1.38-1.48 mm/s, two seeds, 3 s each). With V = 1/2 M s_delta^2 + Mtilde^2 /
+  (2 upsilon) the argument above holds outside the zone with s_delta for s (the adaptive
+  term cancels Mtilde s_delta w); inside it there is nothing about the inertia to learn,
+  Mhat stands still and s is bounded by delta.
 
 Discrete-time caveat: u acts on the velocity error with gain ``k + Mhat c``, so a tick dt
 puts the velocity-loop pole near ``1 - (k + Mhat c) dt / M``; stability needs
@@ -93,28 +117,34 @@ class ArsmcParams:
         m_min: Lower bound of the inertia estimate [kg], > 0.
         m_max: Upper bound of the inertia estimate [kg].
         m_hat0: Initial inertia estimate [kg], in [m_min, m_max].
+        dead_zone: Width delta of the adaptation's dead zone on s [m/s], >= 0: Mhat adapts
+            on s - delta sat(s / delta), not at all while |s| <= delta (0: the paper's law).
     """
 
     c: float = 20.0
     k: float = 2000.0
     eta: float = 5.0
-    upsilon: float = 1e8
+    upsilon: float = 5e5
     a: float = 1e4
     m_min: float = 1.0
-    m_max: float = 100.0
+    m_max: float = 200.0
     m_hat0: float = 10.0
+    dead_zone: float = 1.5e-3
 
     def __post_init__(self) -> None:
-        for name in ("c", "k", "eta", "upsilon", "a", "m_min", "m_max", "m_hat0"):
+        for name in ("c", "k", "eta", "upsilon", "a", "m_min", "m_max", "m_hat0", "dead_zone"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float | np.number):
                 raise ParameterError(f"{name} must be a number, got {value!r}")
             if not math.isfinite(value):
                 raise ParameterError(f"{name} must be finite, got {value}")
             object.__setattr__(self, name, float(value))
-        for name in ("c", "k", "eta", "upsilon", "a", "m_min"):
+        for name in ("c", "k", "eta", "a", "m_min"):
             if getattr(self, name) <= 0.0:
                 raise ParameterError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("upsilon", "dead_zone"):  # upsilon = 0: Mhat fixed at m_hat0
+            if getattr(self, name) < 0.0:
+                raise ParameterError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.m_min >= self.m_max:
             raise ParameterError(f"m_min ({self.m_min}) must be < m_max ({self.m_max})")
         if not self.m_min <= self.m_hat0 <= self.m_max:
@@ -128,14 +158,15 @@ class ArsmcParams:
         c: float = 20.0,
         eta: float = 5.0,
         k: float = 2.0,
-        upsilon: float = 100.0,
+        upsilon: float = 0.5,
         a: float = 10.0,
         m_min: float = 1.0,
-        m_max: float = 100.0,
+        m_max: float = 200.0,
         m_hat0: float = 10.0,
+        dead_zone: float = 1.5,
     ) -> ArsmcParams:
         """From the paper's units: c [1/s], eta [N], k [N/(mm/s)], upsilon [kg*s^2/mm^2],
-        a [1/(mm/s)], masses [kg]."""
+        a [1/(mm/s)], masses [kg], dead_zone [mm/s]."""
         return cls(
             c=c,
             k=k * _PER_MM,
@@ -145,12 +176,21 @@ class ArsmcParams:
             m_min=m_min,
             m_max=m_max,
             m_hat0=m_hat0,
+            dead_zone=dead_zone / _PER_MM,
         )
 
     @classmethod
     def paper_defaults(cls) -> ArsmcParams:
-        """c = 20, eta = 5, k = 2, Upsilon = 100, a = 10 (paper, "Experimental settings")."""
+        """c = 20, eta = 5, k = 2, a = 10 (paper, "Experimental settings"), with the adaptation
+        made meaningful: Upsilon = 0.5 kg*s^2/mm^2 and a 1.5 mm/s dead zone on s, Mhat in
+        [1, 200] kg (see the module docstring; :meth:`paper_law` is the law as published)."""
         return cls.from_paper_units()
+
+    @classmethod
+    def paper_law(cls) -> ArsmcParams:
+        """The law as published: Upsilon = 100 kg*s^2/mm^2, no dead zone, Mhat in [1, 100] kg
+        (the project's defaults before issue 17)."""
+        return cls.from_paper_units(upsilon=100.0, m_max=100.0, dead_zone=0.0)
 
     def to_paper_units(self) -> dict[str, float]:
         """The values in the paper's units (inverse of :meth:`from_paper_units`)."""
@@ -163,6 +203,7 @@ class ArsmcParams:
             "m_min": self.m_min,
             "m_max": self.m_max,
             "m_hat0": self.m_hat0,
+            "dead_zone": self.dead_zone * _PER_MM,
         }
 
 
@@ -200,7 +241,7 @@ def _per_leg(value, shape: tuple[int, ...], name: str) -> np.ndarray:
 
 
 def arsmc_legs_py(x, x_dot, x_d, x_d_dot, x_d_ddot, u_ff, m_hat, c, k, eta, half_a, gain, m_min,
-             m_max, u, s, m_new):  # fmt: skip
+             m_max, dead_zone, u, s, m_new):  # fmt: skip
     """The law, leg by leg, into ``u``, ``s`` and ``m_new``; False if ``u`` is not finite.
 
     Plain Python on 1-D arrays; :data:`arsmc_legs` is this same function compiled by numba (the
@@ -213,7 +254,13 @@ def arsmc_legs_py(x, x_dot, x_d, x_d_dot, x_d_ddot, u_ff, m_hat, c, k, eta, half
         si = e_dot + c * (x_d[i] - x[i])
         wi = x_d_ddot[i] + c * e_dot
         ui = m_hat[i] * wi + k * si + eta * math.tanh(half_a * si) + u_ff[i]  # G: Eq. 36
-        mi = m_hat[i] + gain * (si * wi)
+        if si > dead_zone:  # s outside the dead zone, less its width (0: s itself)
+            sd = si - dead_zone
+        elif si < -dead_zone:
+            sd = si + dead_zone
+        else:
+            sd = 0.0
+        mi = m_hat[i] + gain * (sd * wi)
         u[i] = ui
         s[i] = si
         m_new[i] = min(max(mi, m_min), m_max)
@@ -227,10 +274,10 @@ arsmc_legs = njit(cache=True, nogil=True)(arsmc_legs_py)
 
 
 def kernel_gains(params: ArsmcParams, dt: float) -> tuple[float, ...]:
-    """(c, k, eta, a / 2, upsilon dt, M_min, M_max): the gain arguments of
+    """(c, k, eta, a / 2, upsilon dt, M_min, M_max, dead zone): the gain arguments of
     :func:`arsmc_legs` for a tick ``dt`` [s] (not checked here)."""
     p = params
-    return p.c, p.k, p.eta, 0.5 * p.a, p.upsilon * dt, p.m_min, p.m_max
+    return p.c, p.k, p.eta, 0.5 * p.a, p.upsilon * dt, p.m_min, p.m_max, p.dead_zone
 
 
 def arsmc_step(

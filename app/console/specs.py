@@ -300,10 +300,10 @@ PARAMS: tuple[ParamSpec, ...] = (
         "upsilon",
         "Upsilon (adaptation gain)",
         "scalar",
-        100.0,
+        0.5,
         unit="kg*s^2/mm^2",
         interval=_pos(1e5),
-        step=1.0,
+        step=0.05,
         hint="inertia adaptation gain (not the fractional order gamma)",
     ),
     ParamSpec(
@@ -320,7 +320,7 @@ PARAMS: tuple[ParamSpec, ...] = (
         "arsmc", "m_min", "inertia min", "scalar", 1.0, unit="kg", interval=_pos(1000.0), step=0.5
     ),
     ParamSpec(
-        "arsmc", "m_max", "inertia max", "scalar", 100.0, unit="kg", interval=_pos(1000.0), step=0.5
+        "arsmc", "m_max", "inertia max", "scalar", 200.0, unit="kg", interval=_pos(1000.0), step=0.5
     ),
     ParamSpec(
         "filter",

@@ -165,6 +165,16 @@ def _run_table2(args: argparse.Namespace) -> None:
     )
 
 
+def _opts_adaptation(p: argparse.ArgumentParser) -> None:
+    _seed(p)
+
+
+def _run_adaptation(args: argparse.Namespace) -> None:
+    from app.experiments import adaptation
+
+    adaptation.run(Path(args.out), seed=args.seed)
+
+
 def _opts_table3(p: argparse.ArgumentParser) -> None:
     _seed(p)
     _repetitions(p)
@@ -202,6 +212,12 @@ EXPERIMENTS: tuple[Experiment, ...] = (
     Experiment("docking", "segment docking end to end (Figs. 10-12)", _opts_docking, _run_docking),
     Experiment("table2", "Table 2 over seeds, beside the paper", _opts_table2, _run_table2),
     Experiment("table3", "Table 3 over seeds, beside the paper", _opts_table3, _run_table3),
+    Experiment(
+        "adaptation",
+        "ARSMC's inertia adaptation ablated, on tracking and an exciting trajectory",
+        _opts_adaptation,
+        _run_adaptation,
+    ),
 )
 
 

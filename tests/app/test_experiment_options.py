@@ -7,7 +7,7 @@ import re
 import pytest
 
 from app.cli import build_parser, main
-from app.experiments import admittance_step, docking, response, tables, tracking
+from app.experiments import adaptation, admittance_step, docking, response, tables, tracking
 from app.experiments.commands import EXPERIMENTS
 
 OWN = {
@@ -19,6 +19,7 @@ OWN = {
     "docking": {"--out", "--compliance", "--misalignment", "--controller", "--seed"},
     "table2": {"--out", "--seed", "--repetitions", "--damping", "--alpha-form"},
     "table3": {"--out", "--seed", "--repetitions"},
+    "adaptation": {"--out", "--seed"},
 }  # fmt: skip
 # a value each option accepts, to try it where it does not belong
 VALUES = {
@@ -54,7 +55,7 @@ def test_an_option_that_does_not_apply_is_refused_and_nothing_runs(
     ran = []
     for module, fn in (
         (admittance_step, "run"), (response, "run"), (tracking, "run"), (docking, "run"),
-        (tables, "table2"), (tables, "table3"),
+        (tables, "table2"), (tables, "table3"), (adaptation, "run"),
     ):  # fmt: skip
         monkeypatch.setattr(module, fn, lambda *a, **k: ran.append((a, k)))
     out = tmp_path / "out"

@@ -52,7 +52,7 @@ def test_snapshot_reports_parameters_in_paper_units():
     params = dict(loop_params(rt.loop))
     assert params["admittance.M_D"] == pytest.approx((5, 5, 5, 0.6, 0.6, 0.6))
     assert params["admittance.K_Pc"] == pytest.approx((8,) * 6)
-    assert params["arsmc.k"] == pytest.approx(2.0) and params["arsmc.upsilon"] == pytest.approx(100)
+    assert params["arsmc.k"] == pytest.approx(2.0) and params["arsmc.upsilon"] == pytest.approx(0.5)
     rt.submit(Command.make("admittance", K_Pc=(6, 6, 6, 8, 8, 8)))
     snap = rt.step_once()
     assert dict(snap.params)["admittance.K_Pc"] == pytest.approx((6, 6, 6, 8, 8, 8))

@@ -2,6 +2,7 @@
 
 import math
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -52,7 +53,7 @@ def _simulate(params, dt, t_end, e0=0.004, m_true=M_TRUE):
 
 def test_lyapunov_function_does_not_increase_with_sign_like_switching():
     # a huge: G = sgn; eta = 5 >= D = 4; true M inside [m_min, m_max].
-    params = ArsmcParams(upsilon=1e4, a=1e9)
+    params = ArsmcParams(upsilon=1e4, a=1e9, dead_zone=0.0)  # V is written in s, not s_delta
     incs = []
     for dt in (2e-4, 1e-4):
         _, s, e, m_hat, v_lyap = _simulate(params, dt, 0.6)
@@ -69,7 +70,7 @@ def test_lyapunov_function_does_not_increase_with_sign_like_switching():
 
 
 def test_paper_sigmoid_keeps_s_in_its_boundary_layer():
-    params = ArsmcParams.paper_defaults()
+    params = ArsmcParams.paper_law()
     _, s, e, m_hat, v_lyap = _simulate(params, 1e-4, 0.8)
     # Outside the layer V' <= 0; the layer is where k |s| + eta tanh(a |s| / 2) < D.
     d_bound = 4.0
@@ -86,7 +87,8 @@ def test_paper_sigmoid_keeps_s_in_its_boundary_layer():
 
 
 def test_projection_keeps_estimate_in_bounds_when_true_mass_is_outside():
-    params = ArsmcParams(m_min=25.0, m_max=40.0, m_hat0=30.0)  # paper upsilon: fast adaptation
+    # the paper's upsilon, no dead zone: fast adaptation
+    params = ArsmcParams(upsilon=1e8, m_min=25.0, m_max=40.0, m_hat0=30.0, dead_zone=0.0)
     _, _, e, m_hat, _ = _simulate(params, 2e-4, 0.8, m_true=np.full(6, 15.0))
     assert np.all((m_hat >= 25.0) & (m_hat <= 40.0))
     assert np.isclose(m_hat.min(), 25.0) and np.isclose(m_hat.max(), 40.0)  # both bounds hit
@@ -94,7 +96,7 @@ def test_projection_keeps_estimate_in_bounds_when_true_mass_is_outside():
 
 
 def test_discrete_update_equals_eq35_projection_then_clip():
-    params = ArsmcParams(upsilon=3e6, m_min=2.0, m_max=50.0)
+    params = ArsmcParams(upsilon=3e6, m_min=2.0, m_max=50.0, dead_zone=0.0)
     rng = np.random.default_rng(0)
     dt = 0.005
     for _ in range(200):
@@ -141,16 +143,21 @@ def test_sigmoid_is_eq36_without_overflow():
 
 def test_paper_units_conversion():
     p = ArsmcParams.paper_defaults()
-    assert (p.c, p.k, p.eta, p.upsilon, p.a) == (20.0, 2000.0, 5.0, 1e8, 1e4)
+    assert (p.c, p.k, p.eta, p.upsilon, p.a) == (20.0, 2000.0, 5.0, 5e5, 1e4)
+    assert (p.m_max, p.dead_zone) == (200.0, 1.5e-3)
     assert p == ArsmcParams()
+    law = ArsmcParams.paper_law()
+    assert (law.upsilon, law.m_max, law.dead_zone) == (1e8, 100.0, 0.0)
+    assert ArsmcParams.from_paper_units(**law.to_paper_units()) == law
     back = p.to_paper_units()
     assert (back["c"], back["k"], back["eta"], back["upsilon"], back["a"]) == (
         20.0,
         2.0,
         5.0,
-        100.0,
+        0.5,
         10.0,
     )
+    assert back["dead_zone"] == pytest.approx(1.5)
     assert ArsmcParams.from_paper_units(**back) == p
 
 
@@ -160,7 +167,8 @@ def test_paper_units_conversion():
         {"c": 0.0},
         {"k": -1.0},
         {"eta": 0.0},
-        {"upsilon": 0.0},
+        {"upsilon": -1.0},  # 0 is allowed: Mhat fixed
+        {"dead_zone": -1e-3},
         {"a": -1.0},
         {"c": math.nan},
         {"k": math.inf},
@@ -169,7 +177,7 @@ def test_paper_units_conversion():
         {"m_min": 50.0, "m_max": 50.0, "m_hat0": 50.0},
         {"m_min": 60.0, "m_max": 50.0},
         {"m_hat0": 0.5},
-        {"m_hat0": 101.0},
+        {"m_hat0": 201.0},
         {"eta": True},
     ],
 )
@@ -205,3 +213,34 @@ def test_retune_keeps_estimate_clipped_and_reset_restores_it():
     np.testing.assert_array_equal(ctl.state.m_hat, np.full(6, 20.0))
     with pytest.raises(ParameterError):
         ArsmcController(ArsmcParams(), n_legs=0)
+
+
+def test_dead_zone_freezes_the_estimate_inside_and_adapts_on_s_minus_delta_outside():
+    """Mhat' = upsilon s_delta w, s_delta = s - delta sat(s / delta): no change while
+    |s| <= delta; outside, exactly the increment of the published law on s -+ delta."""
+    p = ArsmcParams(upsilon=1e6, dead_zone=1e-3)
+    law = replace(p, dead_zone=0.0)
+    dt, m0 = 1e-3, ArsmcState(np.full(6, 50.0))
+    x, x_dot, x_d_ddot = np.full(6, 0.5), np.zeros(6), np.full(6, 0.3)
+    for e_dot in (0.0, 4e-4, -9e-4, 1e-3, -1e-3):  # |s| <= delta (e = 0: s = e')
+        args = (x, x_dot, x, np.full(6, e_dot), x_d_ddot, np.zeros(6), dt)
+        _, new, s = arsmc_step(p, m0, *args)
+        np.testing.assert_array_equal(new.m_hat, m0.m_hat)
+    for e_dot in (3e-3, -2.5e-3):
+        args = (x, x_dot, x, np.full(6, e_dot), x_d_ddot, np.zeros(6), dt)
+        u, new, s = arsmc_step(p, m0, *args)
+        u_law, _, _ = arsmc_step(law, m0, *args)
+        np.testing.assert_array_equal(u, u_law)  # the control law itself is unchanged
+        w = x_d_ddot + p.c * e_dot
+        s_delta = s - np.sign(s) * p.dead_zone
+        np.testing.assert_allclose(new.m_hat, m0.m_hat + dt * p.upsilon * s_delta * w, rtol=1e-14)
+
+
+def test_dead_zone_estimate_converges_on_an_exciting_reference():
+    """1-DOF masses, a persistently exciting reference (2 rad/s, 10 mm), a bounded unknown
+    force: with the dead zone (above the noise-free |s| of the robust layer) the estimate
+    still converges to the true mass, and stays put once there."""
+    p = ArsmcParams(upsilon=3e6, dead_zone=2e-4, m_max=100.0)
+    _, _, e, m_hat, _ = _simulate(p, 1e-3, 12.0)
+    np.testing.assert_allclose(m_hat[-1], M_TRUE, rtol=0.1)
+    assert np.abs(e[-2000:]).max() < 1e-4

@@ -72,11 +72,19 @@ def _closed_loop(step, params, m_true, dt, n_steps, feed_forward):
 @pytest.mark.parametrize(
     "params, m_true, dt",
     [
-        (ArsmcParams.paper_defaults(), np.array([12.0, 20.0, 20.0, 28.0, 35.0, 60.0]), 1e-3),
+        (ArsmcParams.paper_law(), np.array([12.0, 20.0, 20.0, 28.0, 35.0, 60.0]), 1e-3),
         # fast adaptation that rides both projection bounds
-        (ArsmcParams(m_min=25.0, m_max=40.0, m_hat0=30.0), np.full(6, 15.0), 1e-3),
-        (ArsmcParams(upsilon=1e4, a=1e9), np.array([15.0, 30.0, 45.0, 60.0, 75.0, 90.0]), 5e-3),
-        (ArsmcParams.paper_defaults(), np.array([20.0]), 1e-3),  # 1 DOF
+        (
+            ArsmcParams(upsilon=1e8, m_min=25.0, m_max=40.0, m_hat0=30.0, dead_zone=0.0),
+            np.full(6, 15.0),
+            1e-3,
+        ),
+        (
+            ArsmcParams(upsilon=1e4, a=1e9, dead_zone=0.0),
+            np.array([15.0, 30.0, 45.0, 60.0, 75.0, 90.0]),
+            5e-3,
+        ),
+        (ArsmcParams.paper_law(), np.array([20.0]), 1e-3),  # 1 DOF
     ],
 )
 def test_closed_loop_run_equals_the_previous_implementation(params, m_true, dt):
@@ -92,7 +100,7 @@ def test_closed_loop_run_equals_the_previous_implementation(params, m_true, dt):
 
 def test_controller_sequence_equals_the_previous_implementation():
     """The stateful wrapper over 2000 ticks of random-walk inputs (no plant)."""
-    params = ArsmcParams.paper_defaults()
+    params = ArsmcParams.paper_law()  # the previous implementation's law (no dead zone)
     ctl = ArsmcController(params)
     state = arsmc.initial_state(params)
     rng = np.random.default_rng(3)
@@ -143,7 +151,7 @@ def _with(a, j, value):
 @pytest.mark.parametrize("n", [6, 1, 3])
 def test_single_steps_equal_the_previous_implementation_for_any_input(n):
     rng = np.random.default_rng(10 + n)
-    params = ArsmcParams(upsilon=3e6, m_min=2.0, m_max=50.0)
+    params = ArsmcParams(upsilon=3e6, m_min=2.0, m_max=50.0, dead_zone=0.0)
     counts = {"value": 0, "error": 0}
     for _ in range(1500):
         m_hat = rng.choice([2.0, 50.0, 10.0, 49.999, 2.001], size=n)
@@ -169,7 +177,7 @@ def test_single_steps_equal_the_previous_implementation_for_any_input(n):
 
 
 def test_bad_step_raises_and_returns_no_new_state():
-    ctl = ArsmcController(ArsmcParams())
+    ctl = ArsmcController(ArsmcParams.paper_law())
     z = np.zeros(6)
     before = ctl.state
     huge = np.full(6, 1e160)  # finite, but u @ u overflows: refused as before
@@ -191,7 +199,8 @@ def test_compiled_law_equals_the_interpreted_function():
             legs[int(rng.integers(6))][int(rng.integers(n))] = rng.choice([np.nan, np.inf])
         m_hat = rng.choice([1.0, 100.0, 10.0, 99.99], size=n)
         rates = 10.0 ** rng.uniform(2, 7), 10.0 ** rng.uniform(3, 8)  # a / 2, upsilon dt
-        gains = (20.0, 2000.0, 5.0, *rates, 1.0, 100.0)
+        dead_zone = rng.choice([0.0, 1e-4, 1e-3])  # [m/s]
+        gains = (20.0, 2000.0, 5.0, *rates, 1.0, 100.0, dead_zone)
         out_c, out_p = [np.full(n, -1.0) for _ in range(3)], [np.full(n, -1.0) for _ in range(3)]
         finite_c = arsmc.arsmc_legs(*legs, m_hat, *gains, *out_c)
         finite_p = arsmc.arsmc_legs_py(*legs, m_hat, *gains, *out_p)
