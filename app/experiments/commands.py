@@ -132,7 +132,8 @@ def _opts_docking(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--misalignment",
         default=None,
-        help="X,Z,RX,RY,RZ of the fixed segment [mm, mm, deg, deg, deg]",
+        help="X,Z,RX,RY,RZ of the fixed segment [mm, mm, deg, deg, deg]; with a leading minus "
+        "write --misalignment=-3,3,0.5,-0.5,0.5",
     )
     _controller(p)
     _seed(p)

@@ -18,6 +18,19 @@ def test_tracking_arsmc_beats_the_inverse_dynamics_baseline_by_40_percent():
     # FVDAC moved the face ~2.5 mm (20 N on 8 N/mm), the error is a fraction of that
     assert sm["peak_z_offset_mm"] == pytest.approx(2.5, rel=0.25)
     assert sm["peak_tracking_error_mm"] <= 0.6 * idc["peak_tracking_error_mm"]
+    # the inertia estimate no longer random-walks between its bounds (issue 17: was ~50 %)
+    assert sm["inertia_at_bound_pct"] <= 5.0
+
+
+@pytest.mark.slow
+def test_adaptation_settles_near_the_true_inertia_on_the_exciting_trajectory():
+    """+50 % payload, the leg-space exciting trajectory: the estimate over the last quarter
+    is within 20 % of the plant's own leg-space inertia diagonal on every leg."""
+    from app.experiments import adaptation
+
+    r = adaptation.simulate("exciting", "arsmc", 50.0, seed=0)
+    assert r["faults"] == []
+    assert np.all(np.abs(r["inertia_relative_error_pct"]) <= 20.0), r
 
 
 def test_default_docking_docks_under_the_force_limit(tmp_path):
