@@ -5,6 +5,7 @@
 - ``demo``: a headless run of the docking loop with a one-screen summary.
 - ``bench NAME``: one of the benchmarks under benchmarks/.
 - ``assets``: regenerate the URDF and meshes in assets/.
+- ``link-proxy``: a loopback UDP impairment proxy for the upper/lower link (docs/protocol.md).
 """
 
 from __future__ import annotations
@@ -118,6 +119,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_link_proxy(sub, handlers: dict[str, Callable]) -> None:
+    from app.link import proxy
+
+    p = sub.add_parser("link-proxy", help="loopback UDP impairment proxy for the upper/lower link")
+    proxy.add_arguments(p)
+    handlers["link-proxy"] = proxy.run_from_args
+
+
 def _add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
     if scenario:
         p.add_argument(
@@ -180,6 +189,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
 
     sub.add_parser("assets", help="regenerate the URDF and meshes in assets/")
     handlers["assets"] = _cmd_assets
+    _add_link_proxy(sub, handlers)
     return parser, handlers
 
 
