@@ -165,8 +165,8 @@ class LowerCounts:
     peer_restarts: int
     estops: int
 
-    def dropped_by(self, reason: Reason) -> int:
-        return dict(self.dropped).get(reason.value, 0)
+    def dropped_by(self, reason: Reason | str) -> int:
+        return dict(self.dropped).get(Reason(reason).value, 0)
 
     @property
     def dropped_total(self) -> int:

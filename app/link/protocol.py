@@ -89,7 +89,7 @@ def new_session_id() -> int:
             return session
 
 
-def _vec6(name: str, value) -> Vec6:
+def as_vec6(name: str, value) -> Vec6:
     try:
         vec = tuple(float(v) for v in value)
     except (TypeError, ValueError) as exc:
@@ -148,7 +148,7 @@ class State:
         set_ = object.__setattr__
         set_(self, "drive_state", _enum(DriveState, "drive_state", self.drive_state))
         for name in ("leg_length", "leg_rate", "wrench"):
-            set_(self, name, _vec6(name, getattr(self, name)))
+            set_(self, name, as_vec6(name, getattr(self, name)))
         _session("session", self.session)
         _uint("timestamp_ns", self.timestamp_ns, U64_MAX)
         for name in ("sequence", "wrench_sample", "applied_echo", "rtt_us", "missed"):
@@ -190,7 +190,7 @@ class Command:
         set_(self, "flags", Flag(self.flags))
         set_(self, "mode", _enum(Mode, "mode", self.mode))
         for name in ("length_ref", "rate_ref", "accel_ref"):
-            set_(self, name, _vec6(name, getattr(self, name)))
+            set_(self, name, as_vec6(name, getattr(self, name)))
         _session("session", self.session)
         _session("lower_session", self.lower_session)
         _uint("timestamp_ns", self.timestamp_ns, U64_MAX)

@@ -4,8 +4,10 @@
 the upper computer sends its commands to ``--upper-side``; the proxy forwards them to the
 lower computer at ``--lower`` from ``--lower-side`` (which is therefore the lower computer's
 configured ``--peer``), and the States coming back to ``--lower-side`` from ``--lower`` go to
-the address the last command came from. Each direction goes through its own
-:class:`~app.link.impaired.Impairer` (loss, delay, jitter, duplication, reordering,
+``--upper`` (the upper computer's listening address). Without ``--upper`` they go to the
+address the last command came from, and are dropped until one came: since the upper computer
+only answers States, a link through the proxy needs ``--upper`` to start. Each direction goes
+through its own :class:`~app.link.impaired.Impairer` (loss, delay, jitter, duplication, reordering,
 corruption), seeded from ``--seed`` so a run can be repeated. The proxy is a commissioning
 and test tool, not a security boundary: it forwards whatever reaches its upper side.
 """
@@ -41,6 +43,7 @@ class LinkProxy:
         impairment: Impairment,
         seed: int = 0,
         allow_remote: bool = False,
+        upper: Address | None = None,
     ):
         if not allow_remote and not is_loopback(lower):
             raise LinkConfigError(f"--lower {lower[0]} is not loopback")
@@ -55,7 +58,8 @@ class LinkProxy:
             Impairer(impairment, random.Random(root.getrandbits(64))),
             Impairer(impairment, random.Random(root.getrandbits(64))),
         )
-        self.upper: Address | None = None
+        self.upper: Address | None = upper
+        self._learn_upper = upper is None
         self.stop = threading.Event()
         self._queue: list = []
         self._order = 0
@@ -91,7 +95,8 @@ class LinkProxy:
             now = time.perf_counter()
             if self.upper_sock in readable:
                 for data, source in self.upper_sock.receive_any():
-                    self.upper = source
+                    if self._learn_upper:
+                        self.upper = source
                     self._schedule(DOWN, data, now)
             if self.lower_sock in readable:
                 for data, _ in self.lower_sock.receive():
@@ -174,6 +179,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="HOST:PORT the proxy sends to the lower from (the lower computer's --peer)",
     )
     p.add_argument("--lower", type=_address, required=True, help="HOST:PORT of the lower computer")
+    p.add_argument(
+        "--upper",
+        type=_address,
+        default=None,
+        help="HOST:PORT the upper computer listens on (States go there; default: the source "
+        "of the last command, so nothing flows until the upper speaks)",
+    )
     p.add_argument("--loss", type=_probability, default=0.0, help="probability per datagram")
     p.add_argument("--delay-ms", type=_milliseconds, default=0.0, help="one-way delay [ms]")
     p.add_argument("--jitter-ms", type=_milliseconds, default=0.0, help="uniform extra [ms]")
@@ -203,6 +215,7 @@ def run_from_args(args: argparse.Namespace) -> int:
             impairment,
             seed=args.seed,
             allow_remote=args.allow_remote,
+            upper=args.upper,
         )
     except LinkConfigError as exc:
         print(f"link-proxy: {exc}", file=sys.stderr)

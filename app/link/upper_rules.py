@@ -78,8 +78,8 @@ class UpperCounts:
     commands: int
     rtt_us: tuple[int, ...]
 
-    def dropped_by(self, reason: Reason) -> int:
-        return dict(self.dropped).get(reason.value, 0)
+    def dropped_by(self, reason: Reason | str) -> int:
+        return dict(self.dropped).get(Reason(reason).value, 0)
 
 
 @dataclass
