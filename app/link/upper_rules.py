@@ -76,6 +76,7 @@ class UpperCounts:
     lower_restarts: int
     lower_holds: int
     commands: int
+    estops: int
     rtt_us: tuple[int, ...]
 
     def dropped_by(self, reason: Reason | str) -> int:
@@ -213,15 +214,15 @@ class UpperRules:
     ) -> bytes | None:
         """The Command answering the newest State, or None if it was answered already (or no
         State came yet). Not armed or faulted: HOLD at the measured pose, whatever is asked.
-        ``estop``: an ESTOP command, always (one per State)."""
+        ``estop``: an ESTOP command, always, at once: before any State, and again for a State
+        already answered (the lower computer honours an E-stop whatever it echoes)."""
         state = self._newest
+        if estop:
+            return self._estop_command(now_ns, length_ref)
         if state is None or self._answered == state.sequence:
             return None
         flags = NO_FLAGS
-        if estop:
-            mode = Mode.ESTOP
-            length_ref, rate_ref, accel_ref = state.leg_length, ZERO6, ZERO6
-        elif self.armed and self.fault is None:
+        if self.armed and self.fault is None:
             mode = Mode.RUN
             if self._arming:
                 flags = Flag.ARM
@@ -234,12 +235,31 @@ class UpperRules:
                 flags = Flag.CLEAR_ESTOP
             elif state.drive_state is not DriveState.ESTOP:
                 self._clear_estop = False
+        data = self._encode(
+            now_ns, state.sequence, state.session, mode, flags, length_ref, rate_ref, accel_ref
+        )
+        self._answered = state.sequence
+        return data
+
+    def _estop_command(self, now_ns: int, length_ref) -> bytes:
+        state = self._newest
+        if state is not None:
+            echo, lower_session, length_ref = state.sequence, state.session, state.leg_length
+            self._answered = state.sequence
+        else:  # nothing to echo yet: the lower computer honours it all the same
+            echo, lower_session = 0, self._lower_session or 1
+        self._counts["estops"] += 1
+        return self._encode(
+            now_ns, echo, lower_session, Mode.ESTOP, NO_FLAGS, length_ref, ZERO6, ZERO6
+        )
+
+    def _encode(self, now_ns, echo, lower_session, mode, flags, length_ref, rate_ref, accel_ref):
         period_ns = self.config.period * 1e9
         cmd = Command(
             session=self.session,
             sequence=self._sequence + 1,
-            echo=state.sequence,
-            lower_session=state.session,
+            echo=echo,
+            lower_session=lower_session,
             timestamp_ns=now_ns,
             length_ref=length_ref,
             rate_ref=rate_ref,
@@ -250,7 +270,6 @@ class UpperRules:
         )
         data = encode_command(cmd)
         self._sequence = cmd.sequence
-        self._answered = state.sequence
         self._counts["commands"] += 1
         return data
 
@@ -259,6 +278,11 @@ class UpperRules:
     def newest(self) -> State | None:
         """The newest State accepted (the measured legs and wrench the upper computer uses)."""
         return self._newest
+
+    @property
+    def last_state_ns(self) -> int | None:
+        """When the newest State was received [ns, the caller's clock]."""
+        return self._rx_ns
 
     def counts(self) -> UpperCounts:
         c = self._counts
@@ -272,5 +296,6 @@ class UpperRules:
             lower_restarts=c["lower_restarts"],
             lower_holds=c["lower_holds"],
             commands=c["commands"],
+            estops=c["estops"],
             rtt_us=tuple(self._rtt),
         )

@@ -109,6 +109,22 @@ def test_a_lower_restart_is_detected_by_its_session_and_the_old_session_is_retir
     assert r.counts().lost == 0
 
 
+def test_estop_goes_out_at_once_before_any_state_and_for_an_answered_state():
+    r = _rules()
+    first = decode_command(r.command(0, L, Z, Z, estop=True))
+    assert (first.mode, first.echo, first.sequence) == (Mode.ESTOP, 0, 1)
+    r.receive(_state(1, drive=DriveState.RUN), LOWER, 0)
+    assert decode_command(r.command(1, L, Z, Z)).echo == 1
+    again = decode_command(r.command(2, (0.7,) * 6, Z, Z, estop=True))
+    assert (again.mode, again.echo, again.lower_session, again.length_ref) == (
+        Mode.ESTOP,
+        1,
+        77,
+        L,
+    )
+    assert r.counts().estops == 2
+
+
 def test_estop_and_its_clearing():
     r = _rules()
     r.receive(_state(1, drive=DriveState.RUN), LOWER, 0)
