@@ -87,11 +87,12 @@ class ScriptedUpper(threading.Thread):
     """The upper computer's link: answers each State with a sine about the pose it armed at,
     and re-arms (the operator) ``rearm_after`` [s] after a fault once States arrive."""
 
-    def __init__(self, transport, lower, sent_by_upper, rearm_after=0.05):
+    def __init__(self, transport, lower, sent_by_upper, rearm_after=0.05, rtt_window=4000):
         super().__init__(name="scripted-upper", daemon=True)
         self.transport = transport
         transport.peer = lower
-        self.rules = UpperRules(UpperConfig(lower=lower), new_session_id(), time.monotonic_ns())
+        config = UpperConfig(lower=lower, rtt_window=rtt_window)
+        self.rules = UpperRules(config, new_session_id(), time.monotonic_ns())
         self.lower = UdpLowerComputer(self.transport, self.rules)
         self.sent = sent_by_upper.setdefault(self.rules.session, {})
         send = self.transport.send
