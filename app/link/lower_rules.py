@@ -243,6 +243,8 @@ class LowerRules:
         """Check one datagram; None if accepted (or an E-stop honoured), else the drop reason."""
         self._counts["received"] += 1
         try:
+            if not isinstance(data, bytes | bytearray | memoryview):
+                raise DatagramError(Reason.SIZE, f"not a datagram: {type(data).__name__}")
             self._check(bytes(data), source, now_ns)
         except DatagramError as err:
             self._dropped[err.reason.value] += 1
@@ -250,7 +252,7 @@ class LowerRules:
         return None
 
     def _check(self, data: bytes, source: Address, now_ns: int) -> None:
-        if tuple(source) != tuple(self.config.peer):
+        if not isinstance(source, tuple) or source != tuple(self.config.peer):
             raise DatagramError(Reason.SOURCE, f"{source} is not the peer {self.config.peer}")
         check_frame(data, Kind.COMMAND)
         if data[COMMAND_MODE_OFFSET] == Mode.ESTOP:

@@ -120,6 +120,8 @@ class UpperRules:
         """Check one datagram; None if it is the new newest State, else the drop reason."""
         self._counts["received"] += 1
         try:
+            if not isinstance(data, bytes | bytearray | memoryview):
+                raise DatagramError(Reason.SIZE, f"not a datagram: {type(data).__name__}")
             self._check(bytes(data), source, now_ns)
         except DatagramError as err:
             self._dropped[err.reason.value] += 1
@@ -127,7 +129,7 @@ class UpperRules:
         return None
 
     def _check(self, data: bytes, source: Address, now_ns: int) -> None:
-        if tuple(source) != tuple(self.config.lower):
+        if not isinstance(source, tuple) or source != tuple(self.config.lower):
             raise DatagramError(Reason.SOURCE, f"{source} is not the lower {self.config.lower}")
         state = decode_state(data)
         if state.session in self._retired:

@@ -117,9 +117,12 @@ def test_foreign_garbage_corrupted_and_misaddressed_datagrams_are_never_applied(
     assert b.send(b.command(lower_session=78)) is Reason.SESSION
     assert b.send(b.command(length=(0.9,) * 6)) is Reason.RANGE
     assert b.send(b.command(rate=(0.2,) * 6)) is Reason.RANGE
+    assert b.send("a string") is Reason.SIZE and b.send(None) is Reason.SIZE
+    assert b.send(good, source=None) is Reason.SOURCE
+    assert b.send(good, source="127.0.0.1:40001") is Reason.SOURCE
     sp = b.tick()
     assert sp.command is None and sp.length != (0.61,) * 6
-    assert b.rules.counts().dropped_total == 8 and b.state.rejected == 8
+    assert b.rules.counts().dropped_total == 12 and b.state.rejected == 12
 
 
 def test_missing_commands_coast_then_hold_by_a_ramp_from_the_measured_pose():

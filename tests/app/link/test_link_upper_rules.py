@@ -93,8 +93,10 @@ def test_sequence_gaps_duplicates_reordering_and_rtt():
     assert r.receive(_state(7, echo=6, rtt=650), LOWER, 3 * T_NS) is None
     assert r.receive(_state(8), ("127.0.0.1", 1), 3 * T_NS) is Reason.SOURCE
     assert r.receive(b"\x00" * 204, LOWER, 3 * T_NS) is Reason.MAGIC
+    assert r.receive(12, LOWER, 3 * T_NS) is Reason.SIZE
+    assert r.receive(_state(8), ["127.0.0.1", 40010], 3 * T_NS) is Reason.SOURCE
     c = r.counts()
-    assert (c.lost, c.rtt_us, c.accepted, c.received) == (3, (700, 650), 4, 8)
+    assert (c.lost, c.rtt_us, c.accepted, c.received) == (3, (700, 650), 4, 10)
 
 
 def test_a_lower_restart_is_detected_by_its_session_and_the_old_session_is_retired():
