@@ -30,6 +30,7 @@ HOME = (0.60, 0.61, 0.62, 0.63, 0.64, 0.65)
 ZERO = (0.0,) * 6
 AMPLITUDE = 0.005  # [m]
 OMEGA = 2 * math.pi * 0.5  # [rad/s]
+BLEND = 0.5  # [s]
 
 
 class ScriptedLower(threading.Thread):
@@ -110,15 +111,26 @@ class ScriptedUpper(threading.Thread):
         self._origin = None
 
     def _references(self, now_ns):
+        """A sine about HOME on the run's clock; after each arm, the offset of the pose armed
+        at decays to zero over BLEND seconds (a smoothstep), so the references start at the
+        measured pose and never wander off with repeated re-arms."""
         if self._origin is None:
             return LegCommand(HOME, ZERO, ZERO)
-        t0, l0 = self._origin
-        tau = (now_ns - t0) * 1e-9
-        s, c = math.sin(OMEGA * tau), math.cos(OMEGA * tau)
+        t_arm, l_arm = self._origin
+        t = (now_ns - self.rules.start_ns) * 1e-9
+        s, c = math.sin(OMEGA * t), math.cos(OMEGA * t)
+        u = min(max((now_ns - t_arm) * 1e-9 / BLEND, 0.0), 1.0)
+        w = 1.0 - 3.0 * u * u + 2.0 * u**3
+        dw = (-6.0 * u + 6.0 * u * u) / BLEND if u < 1.0 else 0.0
+        ddw = (-6.0 + 12.0 * u) / BLEND**2 if u < 1.0 else 0.0
+        t_a = (t_arm - self.rules.start_ns) * 1e-9
+        offset = [
+            x - h - AMPLITUDE * math.sin(OMEGA * t_a) for x, h in zip(l_arm, HOME, strict=True)
+        ]
         return LegCommand(
-            tuple(x + AMPLITUDE * s for x in l0),
-            (AMPLITUDE * OMEGA * c,) * 6,
-            (-AMPLITUDE * OMEGA**2 * s,) * 6,
+            tuple(h + AMPLITUDE * s + e * w for h, e in zip(HOME, offset, strict=True)),
+            tuple(AMPLITUDE * OMEGA * c + e * dw for e in offset),
+            tuple(-AMPLITUDE * OMEGA**2 * s + e * ddw for e in offset),
         )
 
     def _operator(self, now_ns):
