@@ -17,6 +17,10 @@ process when an impairment is given. Printed:
   the lower side's own pacing lateness p50 / p99 [ms] and skipped periods;
 - upper side: States lost, late (> 1.5 periods after the previous), link timeouts;
 - CPU of each side: CPU time / wall time [%] of its process.
+
+``--rt-priority N`` runs both sides (and the proxy) under SCHED_FIFO priority N, as a drive's
+lower computer would run, so the figures show the link rather than the other jobs on a loaded
+machine; each side uses well under a tenth of a core. Default 0: normal scheduling.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -43,12 +48,23 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _realtime(priority: int) -> str:
+    if priority <= 0:
+        return "normal"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        return f"normal (SCHED_FIFO refused: {exc})"
+    return f"SCHED_FIFO {priority}"
+
+
 def _role_lower(args) -> dict:
     from linkbench import ScriptedLower
 
     from app.link.protocol import DriveState
     from app.link.udp import UdpTransport
 
+    scheduling = _realtime(args.rt_priority)
     lower = ScriptedLower(UdpTransport(("127.0.0.1", args.listen)), ("127.0.0.1", args.peer))
     wall0, cpu0 = time.perf_counter(), time.process_time()
     threading.Timer(args.duration, lower.stop.set).start()
@@ -68,6 +84,7 @@ def _role_lower(args) -> dict:
     )
     late = np.asarray(lower.lateness_ns, dtype=float) / 1e6
     return {
+        "scheduling": scheduling,
         "periods": periods,
         "skipped_periods": int(span - periods),
         "applied": len(applied),
@@ -85,6 +102,7 @@ def _role_upper(args) -> dict:
 
     from app.link.udp import UdpTransport
 
+    _realtime(args.rt_priority)
     window = int(args.duration * 200) + 100  # every RTT sample of the run
     upper = ScriptedUpper(
         UdpTransport(("127.0.0.1", args.listen)), ("127.0.0.1", args.peer), {}, rtt_window=window
@@ -122,9 +140,9 @@ def _role_upper(args) -> dict:
     }
 
 
-def _child(role: str, listen: int, peer: int, duration: float) -> subprocess.Popen:
+def _child(role: str, listen: int, peer: int, duration: float, rt: int) -> subprocess.Popen:
     argv = [sys.executable, __file__, "--role", role, "--listen", str(listen)]
-    argv += ["--peer", str(peer), "--duration", str(duration)]
+    argv += ["--peer", str(peer), "--duration", str(duration), "--rt-priority", str(rt)]
     return subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
 
 
@@ -134,6 +152,7 @@ def main() -> None:
     p.add_argument("--loss", type=float, default=0.0)
     p.add_argument("--jitter-ms", type=float, default=0.0)
     p.add_argument("--delay-ms", type=float, default=0.0)
+    p.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority; 0: none")
     p.add_argument("--role", choices=("lower", "upper"), default=None, help=argparse.SUPPRESS)
     p.add_argument("--listen", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--peer", type=int, default=0, help=argparse.SUPPRESS)
@@ -159,22 +178,26 @@ def main() -> None:
         argv += ["--delay-ms", str(args.delay_ms), "--duration", str(args.duration + 3.0)]
         proxy = subprocess.Popen(
             argv,
+            preexec_fn=lambda: _realtime(args.rt_priority),
             stdout=subprocess.DEVNULL,
             cwd=ROOT,
         )
         time.sleep(1.0)
-        lower = _child("lower", lower_port, low_side, args.duration + 1.0)
-        upper = _child("upper", upper_port, up_side, args.duration)
+        lower = _child("lower", lower_port, low_side, args.duration + 1.0, args.rt_priority)
+        upper = _child("upper", upper_port, up_side, args.duration, args.rt_priority)
     else:
-        lower = _child("lower", lower_port, upper_port, args.duration + 1.0)
-        upper = _child("upper", upper_port, lower_port, args.duration)
+        lower = _child("lower", lower_port, upper_port, args.duration + 1.0, args.rt_priority)
+        upper = _child("upper", upper_port, lower_port, args.duration, args.rt_priority)
     lo = json.loads(lower.communicate()[0])
     up = json.loads(upper.communicate()[0])
     if proxy is not None:
         proxy.terminate()
         proxy.wait()
     what = f"loss {args.loss}, delay {args.delay_ms} ms, jitter {args.jitter_ms} ms"
-    print(f"link over loopback, {args.duration:.0f} s at 200 Hz ({what if impaired else 'direct'})")
+    print(
+        f"link over loopback, {args.duration:.0f} s at 200 Hz "
+        f"({what if impaired else 'direct'}; scheduling {lo['scheduling']})"
+    )
     print(
         f"  RTT (lower's clock, State out -> answer in; read by the upper) [us]: "
         f"p50 {up['rtt_us_p50']:.0f}  p99 {up['rtt_us_p99']:.0f}  max {up['rtt_us_max']:.0f}"
