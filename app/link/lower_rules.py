@@ -330,10 +330,16 @@ class LowerRules:
         restart_hold, self._restart_hold = self._restart_hold, False
         if self.drive_state is DriveState.ESTOP:
             sp = self._estop_period(cmd, length, rate)
+        elif restart_hold and self.drive_state is DriveState.RUN:
+            if cmd is not None:
+                self._mark_applied(cmd)
+            elif self._newest:
+                self._count_miss()
+            sp = self._begin_hold(length, rate, DriveState.HOLD, cmd)
         elif cmd is None:
             sp = self._missed_period(length, rate)
         else:
-            sp = self._applied_period(cmd, length, rate, restart_hold)
+            sp = self._applied_period(cmd, length, rate)
         self._last = sp
         return sp
 
@@ -367,11 +373,9 @@ class LowerRules:
             return self._begin_hold(length, rate, self.drive_state, None, count=False)
         return self._ramp(None)
 
-    def _applied_period(self, cmd: Command, length, rate, restart_hold: bool) -> Setpoint:
+    def _applied_period(self, cmd: Command, length, rate) -> Setpoint:
         self._mark_applied(cmd)
         state = self.drive_state
-        if restart_hold and state is DriveState.RUN:
-            return self._begin_hold(length, rate, DriveState.HOLD, cmd)
         if cmd.mode is Mode.RUN:  # RUN, or an ARM checked on receipt
             if state is not DriveState.RUN:
                 self.fault_bits = 0

@@ -226,6 +226,18 @@ def test_a_new_upper_session_is_a_restart_the_drive_holds_and_waits_for_arm():
     assert b.tick().drive_state is DriveState.RUN
 
 
+def test_a_restart_holds_even_when_the_new_session_s_first_answer_is_not_accepted():
+    b = Bench()
+    b.arm()
+    assert b.send(b.command()) is None  # the old upper answered the newest State ...
+    assert b.send(b.command(session=6, sequence=1)) is Reason.EXTRA  # ... the new one too
+    assert b.rules.counts().peer_restarts == 1
+    assert b.tick().drive_state is DriveState.HOLD  # held, not driven by either
+    assert b.send(b.command(session=6, sequence=2)) is Reason.REFUSED  # RUN without ARM
+    b.tick()
+    assert b.rules.drive_state is DriveState.HOLD
+
+
 def test_bad_configuration_is_refused():
     with pytest.raises(LinkConfigError):
         LegLimits((0.8,) * 6, (0.4,) * 6, 0.1, 1.0)
