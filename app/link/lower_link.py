@@ -40,11 +40,14 @@ class LowerLink:
             self.rules.receive(data, source, self._clock())
         return self.rules.drive_state
 
-    def period(self, measured_length, measured_rate, wrench, wrench_sample: int = 0) -> Setpoint:
+    def period(
+        self, measured_length, measured_rate, wrench, wrench_sample: int = 0, periods: int = 1
+    ) -> Setpoint:
         """The period boundary: decide on what arrived, send the new State, return the
-        set-point to follow until the next boundary."""
+        set-point to follow until the next boundary (``periods``: boundaries since the last
+        call, see :meth:`LowerRules.period`)."""
         self.poll()
-        setpoint = self.rules.period(measured_length, measured_rate)
+        setpoint = self.rules.period(measured_length, measured_rate, periods)
         state = self.rules.state(
             self._clock(), measured_length, measured_rate, wrench, wrench_sample
         )

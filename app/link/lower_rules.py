@@ -321,11 +321,18 @@ class LowerRules:
         self._pending = None
 
     # -- the period boundary --------------------------------------------------------------
-    def period(self, measured_length, measured_rate) -> Setpoint:
+    def period(self, measured_length, measured_rate, periods: int = 1) -> Setpoint:
         """Apply the command accepted during the last period, or count a miss; the set-point
-        the servo follows for the coming period."""
+        the servo follows for the coming period. ``periods``: boundaries since the previous
+        call (more than 1 when the caller was late and skipped some): each skipped one counts
+        as missed, so the timeout is one of time, not of calls."""
         length = _finite6("measured_length", measured_length)
         rate = _finite6("measured_rate", measured_rate)
+        if isinstance(periods, bool) or not isinstance(periods, int) or periods < 1:
+            raise LinkConfigError(f"periods must be an integer >= 1, got {periods!r}")
+        if periods > 1 and self._newest:
+            self._counts["missed"] += periods - 1
+            self._missed_row += periods - 1
         cmd, self._pending = self._pending, None
         restart_hold, self._restart_hold = self._restart_hold, False
         if self.drive_state is DriveState.ESTOP:

@@ -66,10 +66,11 @@ class ScriptedLower(threading.Thread):
 
     def run(self):
         due = time.monotonic_ns()
+        periods = 1
         while not self.stop.is_set():
             self.lateness_ns.append(time.monotonic_ns() - due)
             newest_before = self.rules.newest_state
-            sp = self.link.period(self.length, self.rate, ZERO)
+            sp = self.link.period(self.length, self.rate, ZERO, periods=periods)
             self._check(sp, newest_before)
             self.log.append(
                 (due, sp.drive_state, sp.length, sp.command.sequence if sp.command else 0)
@@ -77,9 +78,11 @@ class ScriptedLower(threading.Thread):
             self.length, self.rate = sp.at(T)
             self.ends.append(self.length)
             due += T_NS
-            now = time.monotonic_ns()
-            if now > due:  # skip missed periods, never burst
-                due += ((now - due) // T_NS + 1) * T_NS
+            now, periods = time.monotonic_ns(), 1
+            if now > due:  # skip missed periods (counted by the rules), never burst
+                skipped = (now - due) // T_NS + 1
+                due += skipped * T_NS
+                periods += skipped
             self.link.listen_until(due)
         self.transport.close()
 

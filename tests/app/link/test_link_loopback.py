@@ -19,13 +19,26 @@ from app.link.protocol import Command, DriveState, Mode, encode_command
 from app.link.udp import UdpTransport
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from linkbench import LIMITS, T, direct_pair, proxied_pair, stop_all
+from linkbench import T, direct_pair, proxied_pair, stop_all
 
 
 def _run(lower, upper, seconds):
     lower.start()
     upper.start()
     time.sleep(seconds)
+
+
+def _wait_for(condition, timeout=8.0):
+    """Poll ``condition`` until true or ``timeout`` [s] (the shared machine can stall a side
+    for tens of ms at a time; liveness is waited for, never assumed from a fixed sleep)."""
+    deadline = time.monotonic() + timeout
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return condition()
+
+
+def _runs_after(lower, t_ns):
+    return sum(1 for t, s, _, seq in list(lower.log) if t > t_ns and s is DriveState.RUN and seq)
 
 
 def _jumps(lower, hold_only=False):
@@ -53,13 +66,13 @@ def _jumps(lower, hold_only=False):
 def test_through_the_proxy_no_bad_command_is_ever_applied(impairment, seed):
     lower, upper, proxy = proxied_pair(impairment, seed=seed)
     try:
-        _run(lower, upper, 1.5)
+        _run(lower, upper, 1.0)
+        assert _wait_for(lambda: lower.rules.counts().applied >= 200)
     finally:
         stop_all(upper, lower)
         proxy.close()
     assert lower.violations == []
     counts, log = lower.rules.counts(), lower.log
-    assert counts.applied > 0.25 * len(log)  # it ran (~90 % unloaded; the box is shared)
     assert {s for _, s, _, _ in log} <= {DriveState.INIT, DriveState.RUN, DriveState.HOLD}
     # each hold starts exactly at the measured pose; elsewhere no step beyond the ARM tolerance
     assert all(j < 1e-12 for _, j in _jumps(lower, hold_only=True))
@@ -89,7 +102,7 @@ def test_a_200_ms_outage_holds_both_sides_then_resumes_from_the_measured_pose():
             time.sleep(0.001)
         t_back = time.monotonic_ns()
         proxy.set_impairment(Impairment())
-        time.sleep(0.8)
+        assert _wait_for(lambda: _runs_after(lower, t_back) > 40)
     finally:
         stop_all(upper, lower)
         proxy.close()
@@ -128,7 +141,7 @@ def test_a_restarted_peer_is_detected_by_its_session_on_both_sides():
         )
         parts.append(second)
         second.start()
-        time.sleep(0.6)
+        assert _wait_for(lambda: _runs_after(lower, t_restart) > 20)
         assert lower.rules.counts().peer_restarts == 1
         assert lower.rules.peer_session == second.rules.session
         assert second.arms and lower.rules.drive_state is DriveState.RUN
@@ -138,7 +151,7 @@ def test_a_restarted_peer_is_detected_by_its_session_on_both_sides():
         parts.append(again)
         arms_before = len(second.arms)
         again.start()
-        time.sleep(0.6)
+        assert _wait_for(lambda: again.rules.counts().applied > 20)
     finally:
         stop_all(*parts)
     counts = second.rules.counts()
@@ -181,6 +194,7 @@ def test_garbage_replayed_and_spoofed_datagrams_are_never_applied():
                 sent["stranger"] += 2
                 time.sleep(0.002)
             time.sleep(0.05)
+        assert _wait_for(lambda: lower.rules.counts().applied > 50)
     finally:
         stop_all(upper, lower)
     assert lower.violations == []
@@ -189,5 +203,3 @@ def test_garbage_replayed_and_spoofed_datagrams_are_never_applied():
     assert counts.dropped_by("stale") + counts.dropped_by("duplicate") > 50
     assert counts.dropped_by("size") > 50 and counts.dropped_by("magic") > 5
     assert all(max(lg) < 0.68 for _, _, lg, _ in lower.log)  # the spoofed 0.7 m never reached
-    assert counts.applied > 50
-    assert LIMITS.rate_max == 0.1

@@ -36,9 +36,9 @@ class Bench:
         self.setpoints = []
         self.tick()
 
-    def tick(self):
+    def tick(self, periods=1):
         """Period boundary: decide, move the legs through the period's set-point, send State."""
-        sp = self.rules.period(self.length, self.rate)
+        sp = self.rules.period(self.length, self.rate, periods)
         self.setpoints.append(sp)
         self.state = decode_state(self.rules.state(self.now, self.length, self.rate, ZERO))
         self.length, self.rate = sp.at(0.005)
@@ -165,6 +165,17 @@ def test_the_timeout_is_configurable():
     b = Bench(timeout_periods=3)
     b.arm()
     assert [b.tick().drive_state for _ in range(3)] == [DriveState.RUN] * 2 + [DriveState.HOLD]
+
+
+def test_skipped_periods_count_as_missed_so_the_timeout_is_one_of_time():
+    b = Bench()
+    b.arm()
+    assert [b.tick(periods=5).drive_state for _ in range(4)] == [DriveState.RUN] * 3 + [
+        DriveState.HOLD
+    ]
+    assert b.rules.counts().missed == 20
+    with pytest.raises(LinkConfigError):
+        b.tick(periods=0)
 
 
 def test_upper_hold_holds_at_the_measured_pose():
