@@ -240,7 +240,8 @@ class LowerRules:
 
     # -- datagrams coming down ----------------------------------------------------------
     def receive(self, data: bytes, source: Address, now_ns: int) -> Reason | None:
-        """Check one datagram; None if accepted (or an E-stop honoured), else the drop reason."""
+        """Check one datagram; None if accepted, else the drop reason. An E-stop is honoured
+        even when its datagram is then dropped for another reason: read ``drive_state``."""
         self._counts["received"] += 1
         try:
             if not isinstance(data, bytes | bytearray | memoryview):
