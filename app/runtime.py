@@ -129,6 +129,9 @@ def snapshot_of(
     return Snapshot(**base)
 
 
+THREAD_HANG_AFTER_S = 2.0  # the loop thread's hang time [s] (the process's: the policy's)
+
+
 class Runtime:
     """The loop in a background thread paced at ``speed`` x real time (0: as fast as it can)."""
 
@@ -140,7 +143,9 @@ class Runtime:
         policy: SupervisorPolicy | None = None,
     ):
         self.config = config or LoopConfig()
-        self.policy = policy or SupervisorPolicy()
+        # a stalled thread stalls its whole process (the console too): a long hang time, so
+        # load alone never latches the in-process loop down
+        self.policy = policy or SupervisorPolicy(hang_after_s=THREAD_HANG_AFTER_S)
         self.speed = speed
         self._verdict = Verdict()
         self._new_loop()
@@ -359,6 +364,13 @@ class _Child:
         except Exception:  # an unpicklable remainder of a killed child
             return
 
+    def waiting(self) -> bool:
+        """Whether a snapshot waits in the pipe (the reader lags: the child is not hung)."""
+        try:
+            return self.snap_r.poll(0)
+        except (OSError, ValueError):
+            return False
+
     def _send(self) -> None:
         try:
             while True:
@@ -497,7 +509,7 @@ class ProcessRuntime:
                 continue
             if child.proc.exitcode is not None:
                 self._verdict.set("exited", f"loop process {describe_exit(child.proc.exitcode)}")
-            elif child.watchdog.silence() > self.policy.hang_after_s:
+            elif child.watchdog.silence() > self.policy.hang_after_s and not child.waiting():
                 silence = child.watchdog.silence()
                 self._verdict.set("hung", f"no heartbeat for {silence:.2f} s; process killed")
                 child.proc.kill()  # a loop that wakes later must not act on stale commands

@@ -30,6 +30,7 @@ import hmac
 import threading
 import time
 import urllib.parse
+import weakref
 from collections import Counter
 from collections.abc import Callable
 
@@ -38,7 +39,7 @@ from app.console.guesses import GuessThrottle
 
 TOKEN_REFUSAL = "this browser is not unlocked: enter the access token"
 MIN_TOKEN_LENGTH = 8  # [characters]
-_ALLOWED, _REFUSED = object(), object()  # a message's verdict, set by the guard
+_ALLOWED, _REFUSED, _CLOSE = object(), object(), object()  # verdicts of the guard
 
 
 def check_token(token) -> None:
@@ -208,7 +209,9 @@ class ServerGuard:
 
     Rates [messages/s, 1 s windows, per connection, from its first message]: ``max_rate`` for
     an authorised client, ``unauthorised_rate`` before it has entered the token; a connection
-    sending more than ``disconnect_factor`` times its rate in one window is closed (1008).
+    sending more than ``disconnect_factor`` times its rate in one window is closed (1008). The
+    rate is taken as each message arrives, before it is decoded (:func:`_install_paced_consumer`):
+    what a flood sends over its rate costs a byte search, not a decode.
     An authorised client's E-STOP press has its own budget (``estop_rate``) and is judged
     before any other rule, so a flood never queues it behind itself.
 
@@ -255,6 +258,7 @@ class ServerGuard:
         self._windows: dict[int, tuple[float, int]] = {}
         self._estop_windows: dict[int, tuple[float, int]] = {}
         self._closing: set[int] = set()
+        self.paced: set[int] = set()  # connections whose rate is taken before decoding
         self._seq: dict[tuple[int, str], int] = {}
 
     # -- counters ----------------------------------------------------------------------
@@ -312,6 +316,7 @@ class ServerGuard:
         """Drop what is kept per connection when it closes (else one entry per client)."""
         self._windows.pop(client_id, None)
         self._estop_windows.pop(client_id, None)
+        self.paced.discard(client_id)
         self.by_client.pop(client_id, None)
         self._closing.discard(client_id)
         for key in [k for k in self._seq if k[0] == client_id]:
@@ -343,6 +348,42 @@ def _restore(server, client_id: int, uuid: str) -> None:
     client._websock_connection.queue_message(
         _messages.GuiUpdateMessage(uuid, {"value": handle._impl.value})
     )
+
+
+# websocket connection -> pace(raw) (the guard's verdict before decoding), guarded servers only
+_PACED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _install_paced_consumer() -> None:
+    """Replace viser's per-connection receive loop (``viser.infra._infra._message_consumer``,
+    looked up by name for each new connection) by one that, for a connection of a guarded
+    server, asks the guard about each raw message before decoding it: over the rate it is
+    dropped undecoded (a message carrying the E-STOP's id is always decoded and judged, it has
+    its own budget), and a flooding connection is closed. Connections of other servers run
+    viser's own loop unchanged."""
+    from viser.infra import _infra
+
+    if getattr(_infra._message_consumer, "_paced", False):
+        return
+    inner = _infra._message_consumer
+
+    async def consumer(websocket, handle_message, message_class) -> None:
+        pace = _PACED.get(websocket)
+        if pace is None:
+            return await inner(websocket, handle_message, message_class)
+        while True:
+            raw = await websocket.recv()
+            if not isinstance(raw, bytes):
+                raise TypeError("viser messages are binary")  # closes this connection only
+            verdict = pace(raw)
+            if verdict is _CLOSE:
+                await websocket.close(1008, "message flood")
+                await websocket.recv()  # raises ConnectionClosed: viser tears the client down
+            if verdict is _ALLOWED:
+                handle_message(message_class.deserialize(raw))
+
+    consumer._paced = True
+    _infra._message_consumer = consumer
 
 
 def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuard:
@@ -405,6 +446,15 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
         guard.disconnected += 1
         loop.create_task(conn.close(1008, "message flood"))
 
+    estop_bytes: dict[frozenset, tuple[bytes, ...]] = {}
+
+    def estop_ids() -> tuple[bytes, ...]:
+        ids = guard.estop_uuids
+        if ids not in estop_bytes:
+            estop_bytes.clear()
+            estop_bytes[ids] = tuple(u.encode() for u in ids)
+        return estop_bytes[ids]
+
     def judge(client_id: int, message) -> tuple[str, str] | None:
         """(kind, why) when ``message`` is refused; None lets it through."""
         t = type(message)
@@ -416,7 +466,8 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
                 return None  # E-STOP first: before the rate and everything else
             return refusal or (wl.REFUSED_RATE, "E-STOP pressed too often")
         rate = guard.max_rate if authorised else guard.unauthorised_rate
-        if not guard.allow_rate(client_id, time.monotonic(), rate):
+        paced = client_id in guard.paced  # its rate was taken before decoding
+        if not paced and not guard.allow_rate(client_id, time.monotonic(), rate):
             if guard.flooding(client_id, rate):
                 close_flooder(client_id)
             return wl.REFUSED_RATE, ""
@@ -497,9 +548,29 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
         return done()
 
     ws._handle_incoming_message = judge_now
+    _install_paced_consumer()
 
     def on_connect(conn) -> None:
         inner_conn = conn._handle_incoming_message
+        websocket = ws._live_connections.get(conn.client_id)
+        if websocket is not None:  # its rate is taken before decoding (_paced_consumer)
+            cid = conn.client_id
+            guard.paced.add(cid)
+
+            def pace(raw: bytes):
+                if any(u in raw for u in estop_ids()):
+                    return _ALLOWED  # decoded and judged first, with its own budget
+                rate = guard.max_rate if gate.authorised(cid) else guard.unauthorised_rate
+                if guard.allow_rate(cid, time.monotonic(), rate):
+                    return _ALLOWED
+                guard.refuse(cid, wl.REFUSED_RATE)
+                if guard.flooding(cid, rate) and cid not in guard._closing:
+                    guard._closing.add(cid)
+                    guard.disconnected += 1
+                    return _CLOSE
+                return _REFUSED
+
+            _PACED[websocket] = pace
 
         async def gated(client_id, message) -> None:
             if getattr(message, "_guard_verdict", None) is not _ALLOWED:

@@ -269,19 +269,21 @@ def test_token_guesses_are_throttled_and_locked_out(fresh):
     stranger = rig.client(unlock=False)
     text = stranger.uuid_of("GuiTextMessage", "access token")
     button = stranger.uuid_of("GuiButtonMessage", "Unlock")
-    rate0, locked0 = _refused(rig, wl.REFUSED_RATE), gate.throttle.refused
+    locked0 = gate.throttle.refused
     try:
         for k in range(40):  # a guesser as fast as it can send (under the flood cut-off)
             stranger.send(_gui(text, {"value": f"guess-{k:05d}"}))
             stranger.send(_gui(button, {"value": True}))
-        assert _until(lambda: _refused(rig, wl.REFUSED_RATE) >= rate0 + 40)  # 20/s unlocked
+        # over 20/s its socket is not read until the window ends (or it is closed): at most
+        # ~20 messages a second are judged, of which only the first 3 guesses are compared
         assert _until(lambda: gate.throttle.refused > locked0)
+        assert _until(lambda: gate.throttle.wait("127.0.0.1") > 20.0)
         assert gate.throttle._failures["127.0.0.1"] == 3  # only 3 guesses were compared
-        assert gate.throttle.wait("127.0.0.1") > 20.0
-        time.sleep(1.1)  # a new rate window: the right token, during the lockout, is refused
-        stranger.unlock(suite.TOKEN)
-        assert _until(lambda: gate.throttle.refused > locked0 + 1)
-        assert not gate.authorised(stranger.id)
+        other = rig.client(unlock=False)  # the right token, during the lockout, is refused
+        n = gate.throttle.refused
+        other.unlock(suite.TOKEN)
+        assert _until(lambda: gate.throttle.refused > n)
+        assert not gate.authorised(other.id)
     finally:
         gate.throttle = type(gate.throttle)()  # the lockout over (tests do not wait)
 
