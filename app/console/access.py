@@ -459,14 +459,14 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
         """(kind, why) when ``message`` is refused; None lets it through."""
         t = type(message)
         authorised = gate.authorised(client_id)
+        paced = client_id in guard.paced  # its rates were taken before decoding
         if t is _messages.GuiUpdateMessage and authorised and message.uuid in guard.estop_uuids:
             handle = server.gui._gui_input_handle_from_uuid.get(message.uuid)
             refusal = wl.gui_update_refusal(message, handle)
-            if refusal is None and guard.allow_estop(client_id, time.monotonic()):
+            if refusal is None and (paced or guard.allow_estop(client_id, time.monotonic())):
                 return None  # E-STOP first: before the rate and everything else
             return refusal or (wl.REFUSED_RATE, "E-STOP pressed too often")
         rate = guard.max_rate if authorised else guard.unauthorised_rate
-        paced = client_id in guard.paced  # its rate was taken before decoding
         if not paced and not guard.allow_rate(client_id, time.monotonic(), rate):
             if guard.flooding(client_id, rate):
                 close_flooder(client_id)
@@ -488,18 +488,18 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
                 return wl.REFUSED_UNAUTHORISED, ""
             handle = server.gui._gui_input_handle_from_uuid.get(message.uuid)
             refusal = wl.gui_update_refusal(message, handle)
-            if refusal is not None:
-                if refusal[0] == wl.REFUSED_VALUE:
-                    guard.note_value(client_id, message.uuid)
-                    if guard.on_value_refused is not None:
-                        guard.on_value_refused(client_id, refusal[1])
-                    restore_later(client_id, message.uuid)
-                return refusal
-            guard.note_value(client_id, message.uuid)
+            if refusal is not None and refusal[0] != wl.REFUSED_VALUE:
+                return refusal  # other fields, or no such widget
             steer = guard.may_steer
             if steer is not None and message.uuid not in guard.open_uuids and not steer(client_id):
                 _restore(server, client_id, message.uuid)  # a watcher's box shows the value
                 return wl.REFUSED_WATCHER, ""
+            guard.note_value(client_id, message.uuid)
+            if refusal is not None:  # the value: reported to its sender, its box reverted
+                if guard.on_value_refused is not None:
+                    guard.on_value_refused(client_id, refusal[1])
+                restore_later(client_id, message.uuid)
+                return refusal
             check = guard.value_checks.get(message.uuid)
             if check is not None:
                 try:
@@ -558,10 +558,12 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
             guard.paced.add(cid)
 
             def pace(raw: bytes):
-                if any(u in raw for u in estop_ids()):
-                    return _ALLOWED  # decoded and judged first, with its own budget
-                rate = guard.max_rate if gate.authorised(cid) else guard.unauthorised_rate
-                if guard.allow_rate(cid, time.monotonic(), rate):
+                now, authorised = time.monotonic(), gate.authorised(cid)
+                if authorised and any(u in raw for u in estop_ids()):
+                    if guard.allow_estop(cid, now):  # E-STOP's own budget, never the flood's
+                        return _ALLOWED
+                rate = guard.max_rate if authorised else guard.unauthorised_rate
+                if guard.allow_rate(cid, now, rate):
                     return _ALLOWED
                 guard.refuse(cid, wl.REFUSED_RATE)
                 if guard.flooding(cid, rate) and cid not in guard._closing:

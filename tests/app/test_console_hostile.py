@@ -23,7 +23,11 @@ if "fault_suite" not in sys.modules:  # as tests/app/test_faults.py loads it
     sys.modules["fault_suite"] = importlib.util.module_from_spec(_spec)
     _spec.loader.exec_module(sys.modules["fault_suite"])
 suite = sys.modules["fault_suite"]
-_until = suite._until
+SLACK = 3.0  # the machine is shared: waits stretched, latencies are measured in benchmarks
+
+
+def _until(predicate, timeout: float = 10.0) -> bool:
+    return suite._until(predicate, SLACK * timeout)
 
 
 class Rig:

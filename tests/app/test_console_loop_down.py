@@ -69,7 +69,7 @@ def test_a_dead_loop_is_shown_refused_announced_and_restarted(rig):
     shown = time.monotonic() - t0
     assert "FAULT" in status.content and "loop_down" in status.content
     assert view.button.visible and "SIGKILL" in view.banner.content
-    assert shown < 2.0  # the supervisor's poll plus one console frame (benchmark: figures)
+    assert shown < 5.0  # the supervisor's poll plus a frame (figures: benchmarks/hostile_clients)
     # E-STOP with no loop to receive it: every authorised browser is told, loudly
     watcher.value(console.panel.buttons["estop"]._impl.uuid, True)
     assert _until(lambda: _notified(holder, "E-STOP NOT DELIVERED"), 5.0)

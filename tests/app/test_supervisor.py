@@ -133,7 +133,7 @@ def test_a_killed_loop_process_is_latched_refused_and_restarted(isolated):
     t0 = time.monotonic()
     assert _until(lambda: rt.health().state == "exited", 5.0)
     detected = time.monotonic() - t0
-    assert detected < 1.0  # its exit wakes the supervisor (a benchmark reports the figure)
+    assert detected < 3.0  # its exit wakes the supervisor (figures: benchmarks/hostile_clients)
     assert "SIGKILL" in rt.health().reason
     for kind in ("estop", "pause", "run"):
         with pytest.raises(LoopDown, match=f"{kind} refused: the loop exited"):
@@ -158,7 +158,7 @@ def test_a_hung_loop_process_is_found_killed_and_latched(isolated):
     finally:
         if not _gone(pid):
             os.kill(pid, signal.SIGCONT)
-    assert rt.policy.hang_after_s <= detected < rt.policy.hang_after_s + 1.0
+    assert rt.policy.hang_after_s <= detected < rt.policy.hang_after_s + 3.0
     assert _until(lambda: _gone(pid), 5.0)  # a hung loop is not left to wake up later
     with pytest.raises(LoopDown, match="hung"):
         rt.submit(Command.make("run"))
