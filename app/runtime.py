@@ -260,6 +260,8 @@ class Runtime:
             thread = self._thread
             if thread is None or self._verdict.health.state != "running":
                 continue
+            if thread.ident is None:
+                continue  # created, not started yet
             if not thread.is_alive():
                 self._verdict.set("exited", "the loop thread ended")
             elif self._watchdog.silence() > self.policy.hang_after_s:
