@@ -57,7 +57,8 @@ estimate sits at a bound in half of the tracking task's leg-ticks and the tracki
 not depend on it: holding still, |s| stands at up to ~1.4 mm/s on some legs (the friction
 and payload force the nominal model misses, which k s and eta balance), and that standing s
 times the noise in w (the reference acceleration FVDAC makes from the sensor noise) is a
-random walk of Mhat with a 1e5 kg/(m/s)^2 step per 1 ms. Two changes, both standard:
+random walk of Mhat (each 1 ms step adds upsilon dt s w: 1e5 kg per m^2/s^3 of s w at
+upsilon = 1e8). Two changes, both standard:
 
 - Upsilon's reading, from the adaptation's time scale. Near the surface s ~ Mtilde w / k,
   so Mtilde' = -upsilon <w^2> Mtilde / k: the estimate converges with tau = k / (upsilon
