@@ -28,6 +28,7 @@ import time
 from collections.abc import Callable
 
 from app.console.access import TOKEN_REFUSAL
+from app.console.estop_key import ESTOP_KEY, ESTOP_KEY_HELP
 from app.console.specs import (
     AXES,
     PARAMS,
@@ -62,6 +63,10 @@ class ControlPanel:
             control lease), else why not. Default: ``authorised`` alone decides.
         limits: injection limits (component bounds of the injected wrench).
         tabs: a viser tab group to build into (tabs "Run", "Tune", "Inject" are added).
+        estop_place: the GUI container (a context manager, e.g. a tab of the docked Live
+            panel, app/console/live_panel.py) where E-STOP and its key help are built,
+            outside the tabs so they stay in view whatever tab is open (default: here,
+            above the tabs).
         clock: monotonic clock [s] for the pending timeout.
     """
 
@@ -74,6 +79,7 @@ class ControlPanel:
         steer_refusal: Callable[[int], str | None] | None = None,
         limits: InjectionLimits | None = None,
         tabs=None,
+        estop_place=None,
         pending_timeout: float = 1.0,
         revert_delay: float = 0.6,
         clock: Callable[[], float] = time.monotonic,
@@ -95,6 +101,11 @@ class ControlPanel:
         self.last_refusal = ""
         self.refusals = 0
         gui = server.gui
+        if estop_place is None:
+            self._build_estop()
+        else:
+            with estop_place:
+                self._build_estop()
         tabs = tabs if tabs is not None else gui.add_tab_group()
         with tabs.add_tab("Run"):
             self._build_run()
@@ -166,6 +177,17 @@ class ControlPanel:
         self._local_check[name] = check
         self._bind(name, handle)
 
+    def _build_estop(self) -> None:
+        """E-STOP outside the tabs, and the help of its key (app/console/estop_key.py)."""
+        self._button(
+            "estop",
+            "E-STOP",
+            lambda c: Command.make("estop", client=c),
+            color="red",
+            hint=f"latching stop; key: {ESTOP_KEY}",
+        )
+        self.server.gui.add_markdown(ESTOP_KEY_HELP)
+
     def _build_run(self) -> None:
         gui = self.server.gui
         self._button("run", "Run", lambda c: Command.make("run", client=c), color="green")
@@ -182,7 +204,6 @@ class ControlPanel:
             lambda c: Command.make("step", client=c, ticks=int(self.local["step.ticks"])),
         )
         self._button("reset", "Reset", lambda c: Command.make("reset", client=c))
-        self._button("estop", "E-STOP", lambda c: Command.make("estop", client=c), color="red")
         self._button(
             "clear_estop",
             "Clear E-stop",

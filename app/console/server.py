@@ -25,6 +25,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from app.console.access import TOKEN_REFUSAL, ControlLease, TokenGate, guard_server, token_url
+from app.console.estop_key import install_estop_key
+from app.console.live_panel import LivePanel
 from app.console.panels import ControlPanel, client_name
 from app.console.plots import LivePlots
 from app.console.pool import POOL_WORKERS, warm_pool
@@ -104,6 +106,7 @@ class Console:
         gui = server.gui
         gui.configure_theme(control_width="large")
         self.status = StatusLine(gui)
+        install_estop_key(server)  # Esc presses E-STOP (app/console/estop_key.py)
         take = gui.add_button("Take control", hint="steer from this browser; the others watch")
 
         async def on_take(event) -> None:  # on viser's event loop: before the next message
@@ -111,18 +114,22 @@ class Console:
 
         take.on_click(on_take)
         tabs = gui.add_tab_group()
+        self.live = LivePanel(gui)
         self.panel = ControlPanel(
             server,
             runtime.submit,
             authorised=self.gate.authorised,
             steer_refusal=self.steer_refusal,
             tabs=tabs,
+            estop_place=self.live.tab,  # E-STOP in the docked Live panel: always in view
         )
         # the guard only checks (a free lease is taken by the first control actually used)
         self.guard.may_steer = lambda cid: self.lease.holder in (None, cid)
         self.guard.open_uuids = frozenset((take._impl.uuid, self.panel.buttons["estop"]._impl.uuid))
         with tabs.add_tab("Plots"):
             self.plots = LivePlots(gui)
+        with self.live.tab:
+            self.live.add_state_line()
         self.scene = ConsoleScene(server, runtime.geometry, runtime.fixed_face_pose())
         self._drag_client: int | None = None
         self._drag_lock = threading.Lock()
@@ -243,6 +250,7 @@ class Console:
                 len(self.server.get_clients()),
                 holder=client_name(self.lease.holder) or "",
             )
+            self.live.update(snap)
 
     def _loop(self) -> None:
         next_t = time.perf_counter()
