@@ -43,9 +43,17 @@ def _loop_config(args: argparse.Namespace):
     )
 
 
+def runtime_class(args: argparse.Namespace):
+    """The console's runtime: the loop in its own process (a thread inside the viser process
+    jitters: p99 lateness 2.4-3.7 ms with one browser, issue 14), or with ``--in-process``
+    in a thread of the console process."""
+    from app.runtime import ProcessRuntime, Runtime
+
+    return Runtime if args.in_process else ProcessRuntime
+
+
 def _cmd_console(args: argparse.Namespace) -> int:
     from app.console import run_console
-    from app.runtime import ProcessRuntime, Runtime
 
     token = args.token or os.environ.get(TOKEN_ENV) or None
     loopback = args.host in ("127.0.0.1", "localhost", "::1")
@@ -57,7 +65,7 @@ def _cmd_console(args: argparse.Namespace) -> int:
         )
         return 2
     config = _loop_config(args)
-    cls = ProcessRuntime if args.isolate else Runtime
+    cls = runtime_class(args)
     run_console(args.host, args.port, token, lambda: cls(config, speed=args.speed))
     return 0
 
@@ -148,7 +156,16 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     p.add_argument(
         "--token", default=None, help=f"access token (required beyond loopback; or set {TOKEN_ENV})"
     )
-    p.add_argument("--isolate", action="store_true", help="run the loop in its own process")
+    p.add_argument(
+        "--in-process",
+        action="store_true",
+        help="run the loop in a thread of the console process (default: its own process)",
+    )
+    p.add_argument(
+        "--isolate",
+        action="store_true",
+        help="accepted for old command lines: the loop runs in its own process by default",
+    )
     p.add_argument("--speed", type=float, default=1.0, help="sim speed x real time")
     _add_run_options(p)
     handlers["console"] = _cmd_console

@@ -4,7 +4,7 @@ The loop (app/runtime.py) owns the plant and every controller state. Anything el
 console callbacks, a test, a headless experiment) only builds :class:`Command` values and
 submits them; the loop validates and applies them at the next tick boundary, and publishes an
 immutable :class:`Snapshot` after each tick. Both are plain frozen dataclasses of tuples and
-floats so they can be pickled to a separate process (``--isolate``).
+floats so they can be pickled to a separate process (the console's default).
 """
 
 from __future__ import annotations

@@ -58,8 +58,10 @@ class Pacer:
         self._next = self._clock()
         self._rtf_window.clear()
 
-    def wait(self) -> None:
-        """Block until the next tick is due; skip (and count) periods already missed."""
+    def wait(self, count: bool = True) -> None:
+        """Block until the next tick is due; skip periods already missed, and count them as
+        overruns when ``count`` (the loop's owner counts only while the loop runs: a paused
+        loop loses no sim time, so a late idle period is no overrun)."""
         now = self._clock()
         if self.speed == 0.0:
             self._rtf_window.append(now)
@@ -74,7 +76,8 @@ class Pacer:
         self._lateness.append(late)
         if late >= step:
             missed = int(late // step)
-            self.overruns += missed
+            if count:
+                self.overruns += missed
             self._next += missed * step
         self._next += step
 

@@ -1,5 +1,6 @@
 """The runtime the console drives: the loop in a paced background thread, or in its own
-process (``--isolate``), behind one interface: ``submit``, ``latest``, ``start``, ``stop``.
+process (the console's default; ``--in-process`` for the thread), behind one interface:
+``submit``, ``latest``, ``start``, ``stop``.
 
 The loop owner (the thread, or the child process) is the only code that touches the plant and
 the controllers. Callers submit :class:`~app.messages.Command` values, applied at the next tick
@@ -173,9 +174,10 @@ class Runtime:
 
 
 def paced_tick(loop: DockingLoop, pacer: Pacer) -> Snapshot:
-    """Wait for the next deadline, report skipped periods to the loop, tick, snapshot."""
+    """Wait for the next deadline, report skipped periods to the loop, tick, snapshot.
+    Skipped periods count as overruns only while the loop runs (not paused, stopped, held)."""
     before = pacer.overruns
-    pacer.wait()
+    pacer.wait(count=loop.run_state == "running")
     loop.note_overruns(pacer.overruns - before)
     loop.tick()
     return snapshot_of(loop, pacer.stats())

@@ -25,7 +25,7 @@ def status_markdown(
         f"{state} | scenario **{snap.scenario}** | phase **{snap.docking_phase}**",
         f"sim time {_num(snap.t, '.2f')} s | RTF {_num(snap.real_time_factor, '.2f')} | "
         f"lateness p50 {_num(snap.lateness_p50_ms, '.1f')} / p99 "
-        f"{_num(snap.lateness_p99_ms, '.1f')} ms | overruns {snap.overruns}",
+        f"{_num(snap.lateness_p99_ms, '.1f')} ms | overruns while running {snap.overruns}",
         "faults: " + (", ".join(snap.faults) if snap.faults else "none"),
     ]
     if snap.last_refusal:

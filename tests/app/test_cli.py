@@ -30,3 +30,53 @@ def test_bad_arguments_are_refused_by_the_parser(argv):
     parser, _ = build_parser()
     with pytest.raises(SystemExit):
         parser.parse_args(argv)
+
+
+@pytest.mark.parametrize(
+    ("flags", "expected"),
+    [([], "ProcessRuntime"), (["--isolate"], "ProcessRuntime"), (["--in-process"], "Runtime")],
+)
+def test_console_runs_the_loop_in_its_own_process_unless_in_process(flags, expected):
+    from app.cli import runtime_class
+
+    parser, _ = build_parser()
+    assert runtime_class(parser.parse_args(["console", *flags])).__name__ == expected
+
+
+def test_default_console_starts_the_loop_in_a_child_process():
+    """`stewart-dock console` as the README starts it: a separate loop process appears."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "console", "--port", "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 120.0
+        line = ""
+        while "stewart-dock console: http" not in line:
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, "the console exited before serving"
+            assert time.monotonic() < deadline, "the console did not start"
+        children = [
+            int(pid)
+            for task in Path(f"/proc/{proc.pid}/task").iterdir()
+            for pid in (task / "children").read_text().split()
+        ]
+        cmdlines = [Path(f"/proc/{c}/cmdline").read_bytes().replace(b"\0", b" ") for c in children]
+        assert any(b"multiprocessing" in c and b"spawn" in c for c in cmdlines), cmdlines
+    finally:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()

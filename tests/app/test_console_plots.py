@@ -96,7 +96,7 @@ def test_status_line_names_state_timing_phase_and_faults():
         "RTF 0.98",
         "p50 0.4",
         "p99 7.2",
-        "overruns 3",
+        "overruns while running 3",
         "insertion",
         "E-STOP",
         "estop",

@@ -62,3 +62,19 @@ def test_speed_zero_runs_free_and_rejects_bad_arguments():
         Pacer(0.0)
     with pytest.raises(ValueError):
         Pacer(0.005, speed=-1.0)
+
+
+def test_periods_skipped_while_not_counting_are_skipped_but_not_overruns():
+    """The loop's owner counts overruns only while the loop runs (a paused loop loses no
+    sim time): the schedule still skips the missed periods, the counter stays."""
+    clock = FakeClock()
+    pacer = Pacer(0.005, clock=clock, sleep=clock.sleep)
+    pacer.wait(count=False)
+    clock.now += 0.0125
+    pacer.wait(count=False)
+    assert pacer.overruns == 0
+    pacer.wait(count=True)
+    assert clock.now == pytest.approx(0.015)  # the same schedule as when counting
+    clock.now += 0.0125
+    pacer.wait(count=True)
+    assert pacer.overruns == 1
