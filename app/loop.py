@@ -63,6 +63,7 @@ from app.safety import (
     substep_violation,
 )
 from app.scenarios import Scenario, ScenarioError, make
+from app.step_watch import StepWatch
 from app.substep_kernel import substep_forces, substep_references
 from app.tuning import GAIN_RAMP_TICKS, blended_admittance, merged_admittance
 from app.world import DockingCell
@@ -203,6 +204,7 @@ class DockingLoop:
         self.last_refusal = ""
         self.tick_count = 0
         self._steps_pending = 0
+        self.step_watch = StepWatch()  # step-response readout of the injected wrench
         self.load_scenario(self.config.scenario, dict(self.config.scenario_args))
 
     # -- setup ---------------------------------------------------------------------------------
@@ -260,6 +262,7 @@ class DockingLoop:
         self._safe_hold: np.ndarray | None = None  # leg lengths of the last-resort servo hold
         self._backoff: float | None = None  # sim time the rigid-collision back-off started
         self.overrun_watchdog.reset()
+        self.step_watch.reset()
         self.faults = []
         self.record: TickRecord | None = None
         self._u = np.zeros(6)
@@ -463,6 +466,8 @@ class DockingLoop:
             self.last_refusal = f"tick: {exc}"
             self._fault("internal_error")
             self._safe_period()
+        else:
+            self.step_watch.observe(self.record, self.admittance_params)
         return True
 
     def _safe_period(self) -> None:

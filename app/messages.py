@@ -94,3 +94,7 @@ class Snapshot:
     contact_force_max: float = 0.0
     pin_depths: Vec6 = ZERO6
     params: tuple[tuple[str, object], ...] = field(default_factory=tuple)
+    # step-response readout (app/step_watch.py): the last closed ones (StepReadout), and
+    # (t_step [s], axis) of the response being recorded, or None
+    step_readouts: tuple = ()
+    step_active: tuple | None = None

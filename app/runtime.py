@@ -76,6 +76,8 @@ def snapshot_of(loop: DockingLoop, stats: PacingStats | None = None) -> Snapshot
         platform_quat_wxyz=(float(w), float(x), float(y), float(z)),
         docking_phase=loop.phase.value,
         params=loop_params(loop),
+        step_readouts=loop.step_watch.readouts,
+        step_active=loop.step_watch.active,
     )
     if stats is not None:
         base.update(
