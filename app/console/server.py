@@ -30,9 +30,11 @@ from app.console.live_panel import LivePanel
 from app.console.panels import ControlPanel, client_name
 from app.console.plots import LivePlots
 from app.console.pool import POOL_WORKERS, warm_pool
+from app.console.readout import ReadoutView
 from app.console.scene import ConsoleScene, wxyz_to_matrix
 from app.console.specs import DragSpring
 from app.console.status import StatusLine
+from app.console.strip import LiveStrip, followed_axis
 from app.heap import HeapKeeper
 from app.messages import Command, Snapshot
 from robot.geometry import StewartGeometry
@@ -115,9 +117,10 @@ class Console:
         take.on_click(on_take)
         tabs = gui.add_tab_group()
         self.live = LivePanel(gui)
+        self.readout: ReadoutView | None = None
         self.panel = ControlPanel(
             server,
-            runtime.submit,
+            self._submit,  # runtime.submit, the strip following the axis worked on
             authorised=self.gate.authorised,
             steer_refusal=self.steer_refusal,
             tabs=tabs,
@@ -130,6 +133,8 @@ class Console:
             self.plots = LivePlots(gui)
         with self.live.tab:
             self.live.add_state_line()
+            self.strip = LiveStrip(gui)
+            self.readout = ReadoutView(gui, self.strip, self.panel.refusal, self.panel.refuse)
         self.scene = ConsoleScene(server, runtime.geometry, runtime.fixed_face_pose())
         self._drag_client: int | None = None
         self._drag_lock = threading.Lock()
@@ -175,6 +180,12 @@ class Console:
 
     def _on_connect(self, client) -> None:
         client.gui.add_markdown(f"this browser: **{client_name(client.client_id)}**", order=-50)
+
+    def _submit(self, cmd: Command) -> None:
+        """A panel's command to the runtime; the strip follows the axis it works on."""
+        if self.readout is not None:
+            self.readout.follow(followed_axis(cmd, self.panel.values))
+        self.runtime.submit(cmd)
 
     # -- the hand-drag spring ------------------------------------------------------------
     async def _on_drag(self, event) -> None:
@@ -238,9 +249,11 @@ class Console:
             with self.server.atomic():
                 self.scene.update(snap)
             self.plots.sample(snap)
+            self.strip.sample(snap)
         self._drag_pull(snap)  # every frame while dragging, even when paused
         if self._frame % self._every_plot == 0:
             self.plots.refresh()
+            self.strip.refresh()
             self.scene.flush_paths()
         if self._frame % self._every_sync == 0:
             self.panel.sync_soon(snap)  # on viser's event loop (app/console/panels.py)
@@ -251,6 +264,7 @@ class Console:
                 holder=client_name(self.lease.holder) or "",
             )
             self.live.update(snap)
+            self.readout.update(snap)
 
     def _loop(self) -> None:
         next_t = time.perf_counter()

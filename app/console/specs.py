@@ -338,6 +338,19 @@ PARAMS: tuple[ParamSpec, ...] = (
 )
 PARAM_BY_KEY: dict[str, ParamSpec] = {p.key: p for p in PARAMS}
 
+# Console-side controls that are no runtime parameter (never sent as a command): declared here
+# like the parameters, so whatever checks a client's message knows their type and range.
+STRIP_AXIS = ParamSpec(
+    "strip",
+    "axis",
+    "strip axis",
+    "choice",
+    "X",
+    choices=AXES,
+    hint="the axis the live strip shows; follows the gain or wrench you change",
+)
+VIEW_SPECS: tuple[ParamSpec, ...] = (STRIP_AXIS,)
+
 
 def check_relations(key: str, value, current: Mapping[str, object]) -> None:
     """Cross-parameter rules (the inertia bounds must stay ordered)."""

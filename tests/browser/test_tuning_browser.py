@@ -4,8 +4,10 @@ Inject tabs, the gain and wrench sliders, the step readout."""
 
 from __future__ import annotations
 
+import io
 import time
 
+import numpy as np
 import pytest
 from conftest import click_tab, control_id, make_runtime, open_console, wait_until
 
@@ -100,3 +102,39 @@ def test_escape_key_is_estop_even_while_typing_in_a_number_box(app, page):
     assert page.evaluate("() => window.__stewartEstopKeyPresses") == 1
     assert "Esc" in page.inner_text("body")  # the key is documented on the page
     leave_estop(runtime)
+
+
+def chart(page, title_start: str):
+    """The uPlot chart whose title starts with ``title_start`` (its whole box)."""
+    return page.locator(".uplot").filter(has=page.locator(".u-title", has_text=title_start)).first
+
+
+def test_strip_is_in_view_and_moves_after_a_step_with_tune_and_inject_open(app, page):
+    """With the Tune tab open, then the Inject tab: the strip's alpha chart is inside the
+    viewport, and a 20 N X step moves its data (server side) and its pixels (browser side)."""
+    from PIL import Image, ImageChops
+
+    runtime, console, _ = app
+    runtime.submit(Command.make("reset"))
+    runtime.submit(Command.make("run"))
+    wait_until(lambda: runtime.latest().t > 0.5, 15, message="running past the tare")
+    for tab in ("Tune", "Inject"):
+        click_tab(page, tab)
+        scroll_control_panel_down(page)
+        box = chart(page, "X: alpha")
+        assert in_viewport(page, box), f"alpha chart out of view with {tab} open"
+        wait_until(lambda: max(console.strip.alpha_chart.data[1][-20:]) < 0.5, 15)
+        time.sleep(0.5)
+        clip = box.bounding_box()  # (the chart redraws all the time: never "stable")
+        before = Image.open(io.BytesIO(page.screenshot(clip=clip))).convert("L")
+        runtime.submit(Command.make("inject", profile="step", wrench=(20.0, 0, 0, 0, 0, 0)))
+        wait_until(
+            lambda: console.strip.alpha_chart.data[1][-1] > 0.9, 10, message="alpha in the strip"
+        )
+        time.sleep(0.5)
+        after = Image.open(io.BytesIO(page.screenshot(clip=clip))).convert("L")
+        diff = np.asarray(ImageChops.difference(before, after), dtype=float)
+        assert np.mean(diff > 40) > 0.002, f"the alpha chart's pixels did not move ({tab})"
+        runtime.submit(Command.make("release"))
+        wait_until(lambda: abs(runtime.latest().wrench_injected[0]) < 1e-9, 10)
+    runtime.submit(Command.make("pause"))
