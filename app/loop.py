@@ -375,7 +375,13 @@ class DockingLoop:
     def _retune_admittance(self, args: dict) -> None:
         """New admittance parameters in paper units, ramped in from the next tick."""
         new = merged_admittance(self.admittance_params, args)
-        self._adm_ramp = (self.admittance_params, new, self.tick_count)
+        old = self.admittance_params
+        if self._adm_ramp is not None:  # mid-ramp (a slider drag): from where the law is now
+            r_old, r_new, start = self._adm_ramp
+            old = blended_admittance(
+                r_old, r_new, min(1.0, (self.tick_count - start) / GAIN_RAMP_TICKS)
+            )
+        self._adm_ramp = (old, new, self.tick_count)
         self.admittance_params = new
 
     def _ramp_admittance(self) -> None:

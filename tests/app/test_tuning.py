@@ -34,3 +34,26 @@ def test_blend_end_points_and_midpoint():
     mid = blended_admittance(BASE, new, 0.5)
     assert np.allclose(mid.K_Pc, 0.5 * (BASE.K_Pc + new.K_Pc))
     assert mid.beta == pytest.approx(1.3)
+
+
+def test_a_gain_changed_again_mid_ramp_continues_from_where_the_law_is():
+    """A slider drag sends one value after another: each ramp starts from the coefficients
+    the law uses now, so K_Dc moves by at most one ramp increment per tick, never jumps."""
+    from app.loop import DockingLoop, LoopConfig
+    from app.messages import Command
+    from app.tuning import GAIN_RAMP_TICKS
+
+    loop = DockingLoop(LoopConfig())
+    loop.submit(Command.make("run"))
+    for _ in range(50):
+        loop.tick()
+    k_dc = []
+    for k in range(3 * GAIN_RAMP_TICKS):
+        if k in (0, 10, 12):  # 5 -> 50, then 20 at 10 ticks, then 30 two ticks later
+            value = {0: 50.0, 10: 20.0, 12: 30.0}[k]
+            loop.submit(Command.make("admittance", K_Dc=(value, 5, 5, 10, 10, 10)))
+        loop.tick()
+        k_dc.append(float(loop.admittance.params.K_Dc[0]) / 1000.0)  # [N*s^g/mm]
+    steps = np.abs(np.diff([5.0, *k_dc]))
+    assert k_dc[-1] == pytest.approx(30.0)
+    assert steps.max() <= 45.0 / GAIN_RAMP_TICKS + 1e-9  # the first ramp's increment
