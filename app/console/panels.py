@@ -38,7 +38,6 @@ from app.console.specs import (
     check_relations,
     params_view,
     parse_choice,
-    parse_vector,
     same_value,
 )
 from app.injection import InjectionLimits
@@ -97,6 +96,10 @@ class ControlPanel:
         self._widget_param: dict[str, tuple[ParamSpec, int | None]] = {}
         self.local: dict[str, object] = {}  # console-side shared values (inject, step ticks)
         self._local_check: dict[str, Callable[[object], object]] = {}
+        # a slider of one component of a local tuple: name -> (local key, index, interval)
+        self._local_part: dict[str, tuple[str, int, Interval]] = {}
+        self.tuned_axis = 0  # the axis of the "tuned axis" gain sliders (the strip's axis)
+        self._tuned: dict[str, tuple[ParamSpec, str]] = {}  # tuned-axis slider -> (spec, label)
         self.buttons: dict[str, object] = {}
         self.last_refusal = ""
         self.refusals = 0
@@ -218,8 +221,40 @@ class ControlPanel:
         ):
             self._param_widget(self._spec(key))
 
+    def _tuned_label(self, spec: ParamSpec) -> str:
+        unit = spec.unit if self.tuned_axis < 3 else spec.unit_rot
+        return f"{spec.label} {AXES[self.tuned_axis]} [{unit}]"
+
+    def _build_tuned_axis(self) -> None:
+        """Sliders (with their exact number boxes) of M_D, K_Dc, K_Pc of the tuned axis."""
+        gui = self.server.gui
+        with gui.add_folder("Tuned axis (the strip's axis)"):
+            for key in ("admittance.M_D", "admittance.K_Dc", "admittance.K_Pc"):
+                spec = self._spec(key)
+                iv = spec.interval if self.tuned_axis < 3 else spec.interval_rot
+                lo = iv.lo + spec.step if iv.lo_open else iv.lo
+                v = float(spec.default[self.tuned_axis])
+                name = f"{key}/tuned"
+                label = self._tuned_label(spec)
+                self._bind(name, gui.add_slider(label, lo, iv.hi, spec.step, v, hint=spec.hint))
+                self._widget_param[name] = (spec, "tuned")
+                self._tuned[name] = (spec, label)
+
+    def set_tuned_axis(self, axis: int) -> None:
+        """Tune ``axis`` (0..5) with the tuned-axis sliders: relabelled, showing its values."""
+        if not isinstance(axis, int) or isinstance(axis, bool) or not 0 <= axis < 6:
+            raise ValueError(f"axis must be an integer in 0..5, got {axis!r}")
+        with self._lock:
+            self.tuned_axis = axis
+            for name, (spec, _) in self._tuned.items():
+                label = self._tuned_label(spec)
+                self._tuned[name] = (spec, label)
+                self.widgets[name].label = label
+                self._show(name)
+
     def _build_tune(self) -> None:
         gui = self.server.gui
+        self._build_tuned_axis()
         groups = (("Admittance (FVDAC)", "admittance"), ("ARSMC", "arsmc"))
         for title, kind in groups:
             with gui.add_folder(title):
@@ -236,20 +271,25 @@ class ControlPanel:
         f_iv = Interval(-lim.max_force, lim.max_force)
         t_iv = Interval(-lim.max_torque, lim.max_torque)
         self._local_widget(
-            "inject.force",
-            gui.add_vector3("force [N]", (0.0, 0.0, 0.0), step=1.0),
-            lambda v: parse_vector("force", v, 3, (f_iv,) * 3),
-        )
-        self._local_widget(
-            "inject.torque",
-            gui.add_vector3("torque [N*m]", (0.0, 0.0, 0.0), step=0.1),
-            lambda v: parse_vector("torque", v, 3, (t_iv,) * 3),
-        )
-        self._local_widget(
             "inject.profile",
-            gui.add_dropdown("profile", WRENCH_PROFILES, initial_value="step"),
+            gui.add_dropdown(
+                "profile",
+                WRENCH_PROFILES,
+                initial_value="step",
+                hint="hold: every slider change is applied at once; the others on Apply",
+            ),
             lambda v: parse_choice("profile", v, WRENCH_PROFILES),
         )
+        for key, names, unit, iv, step in (
+            ("inject.force", ("F_x", "F_y", "F_z"), "N", f_iv, 0.5),
+            ("inject.torque", ("T_x", "T_y", "T_z"), "N*m", t_iv, 0.05),
+        ):
+            self.local[key] = (0.0, 0.0, 0.0)
+            for k, label in enumerate(names):
+                name = f"{key}/{k}"
+                handle = gui.add_slider(f"{label} [{unit}]", iv.lo, iv.hi, step, 0.0)
+                self._local_part[name] = (key, k, iv)
+                self._bind(name, handle)
         dur = Interval(0.0, 60.0, lo_open=True)
         self._local_widget(
             "inject.duration",
@@ -304,10 +344,16 @@ class ControlPanel:
                     self.local[name] = self._local_check[name](value)
                     self._refused.pop(name, None)
                     return None
+                if name in self._local_part:
+                    return self._receive_part(name, value, client_id)
                 spec, part = self._widget_param[name]
                 current = self.current()
                 full = current[spec.key]
-                if spec.shape == "axes":
+                if spec.shape == "axes" and part == "tuned":
+                    full = list(full)
+                    full[self.tuned_axis] = value
+                    value = tuple(full)
+                elif spec.shape == "axes":
                     full = list(full)
                     full[3 * part : 3 * part + 3] = list(value)
                     value = tuple(full)
@@ -328,6 +374,21 @@ class ControlPanel:
             self.pending[spec.key] = (parsed, self._clock())
             self._submit(command)
             return command
+
+    def _receive_part(self, name: str, value, client_id: int) -> Command | None:
+        """One component of a local tuple (an injected force or torque); with the profile
+        "hold", the changed wrench is applied at once (a live push), else on Apply."""
+        key, k, iv = self._local_part[name]
+        label = self.widgets[name].label
+        parts = list(self.local[key])
+        parts[k] = iv.parse(label, value)
+        self.local[key] = tuple(parts)
+        self._refused.pop(name, None)
+        if self.local["inject.profile"] != "hold":
+            return None
+        command = self._inject_command(client_name(client_id))
+        self._submit(command)
+        return command
 
     def refusal(self, client_id: int, button: str | None = None) -> str | None:
         """Why ``client_id`` may not use a control now; E-STOP needs only the token."""
@@ -355,9 +416,16 @@ class ControlPanel:
         if name in self.local:
             handle.value = self.local[name]
             return
+        if name in self._local_part:
+            key, k, _ = self._local_part[name]
+            if not same_value(handle.value, self.local[key][k]):
+                handle.value = self.local[key][k]
+            return
         spec, part = self._widget_param[name]
         v = self.current()[spec.key]
-        if spec.shape == "axes":
+        if spec.shape == "axes" and part == "tuned":
+            v = float(v[self.tuned_axis])
+        elif spec.shape == "axes":
             v = tuple(float(x) for x in v[3 * part : 3 * part + 3])
         elif spec.shape == "mask":
             v = bool(v[part])

@@ -78,6 +78,8 @@ class ReadoutView:
         strip: the LiveStrip it steers.
         refusal: ``refusal(client_id)`` -> None if the client may steer, else why not.
         refuse: ``refuse(message, client_id)`` shows a refusal.
+        on_axis: called with the new axis when the strip's axis changes (the Tune tab's
+            tuned-axis sliders follow it).
     """
 
     def __init__(
@@ -86,8 +88,10 @@ class ReadoutView:
         strip: LiveStrip,
         refusal: Callable[[int], str | None],
         refuse: Callable[[str, int | None], None],
+        on_axis: Callable[[int], None] | None = None,
     ) -> None:
         self.strip, self._refusal, self._refuse = strip, refusal, refuse
+        self._on_axis_change = on_axis
         self.axis = gui.add_dropdown(
             STRIP_AXIS.label, AXES, initial_value=AXES[strip.axis], hint=STRIP_AXIS.hint
         )
@@ -119,13 +123,18 @@ class ReadoutView:
                 self._refuse(str(exc), event.client_id)
             self.axis.value = AXES[self.strip.axis]  # show the strip's axis again
             return
+        self._set_axis(axis)
+
+    def _set_axis(self, axis: int) -> None:
         self.strip.set_axis(axis)
+        if self._on_axis_change is not None:
+            self._on_axis_change(axis)
 
     def follow(self, axis: int | None) -> None:
         """Show ``axis`` (what the operator tunes or pushes now); None keeps the axis."""
         if axis is None or axis == self.strip.axis:
             return
-        self.strip.set_axis(axis)
+        self._set_axis(axis)
         self.axis.value = AXES[axis]
 
     async def _on_pin(self, event) -> None:

@@ -134,7 +134,13 @@ class Console:
         with self.live.tab:
             self.live.add_state_line()
             self.strip = LiveStrip(gui)
-            self.readout = ReadoutView(gui, self.strip, self.panel.refusal, self.panel.refuse)
+            self.readout = ReadoutView(
+                gui,
+                self.strip,
+                self.panel.refusal,
+                self.panel.refuse,
+                on_axis=self.panel.set_tuned_axis,  # the Tune tab's axis sliders follow it
+            )
         self.scene = ConsoleScene(server, runtime.geometry, runtime.fixed_face_pose())
         self._drag_client: int | None = None
         self._drag_lock = threading.Lock()

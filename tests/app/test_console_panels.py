@@ -148,13 +148,13 @@ def test_locked_clients_may_not_steer(panel):
 
 def test_inject_fields_are_checked_against_the_injection_limits(panel):
     lim = panel.limits
-    assert panel.receive("inject.force", (lim.max_force + 1, 0.0, 0.0), client_id=1) is None
-    assert panel.receive("inject.torque", (0.0, math.nan, 0.0), client_id=1) is None
+    assert panel.receive("inject.force/0", lim.max_force + 1, client_id=1) is None
+    assert panel.receive("inject.torque/1", math.nan, client_id=1) is None
     assert panel.receive("inject.duration", 0.0, client_id=1) is None
     assert panel.receive("inject.profile", "square", client_id=1) is None
     assert panel.receive("step.ticks", 2.5, client_id=1) is None
     assert panel.refusals == 5
-    panel.receive("inject.force", (20.0, 0.0, 0.0), client_id=1)
+    panel.receive("inject.force/0", 20.0, client_id=1)
     panel.receive("inject.profile", "pulse", client_id=1)
     cmd = panel.press("inject", 1, panel._inject_command)
     assert cmd.kind == "inject" and dict(cmd.args)["wrench"] == (20.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -164,3 +164,27 @@ def test_inject_fields_are_checked_against_the_injection_limits(panel):
 def test_every_parameter_has_a_widget(panel):
     keys = {spec.key for spec, _ in panel._widget_param.values()}
     assert keys == {p.key for p in PARAMS}
+
+
+def test_wrench_sliders_push_live_with_the_hold_profile_only(panel):
+    assert panel.receive("inject.force/2", 15.0, client_id=1) is None  # "step": on Apply
+    panel.receive("inject.profile", "hold", client_id=1)
+    cmd = panel.receive("inject.torque/0", -2.5, client_id=1)
+    assert panel.sent == [cmd] and dict(cmd.args)["profile"] == "hold"
+    assert dict(cmd.args)["wrench"] == (0.0, 0.0, 15.0, -2.5, 0.0, 0.0)
+    assert panel.receive("inject.torque/0", 1e9, client_id=1) is None  # beyond the limit
+    assert len(panel.sent) == 1 and panel.local["inject.torque"] == (-2.5, 0.0, 0.0)
+
+
+def test_tuned_axis_sliders_set_one_axis_of_a_gain(panel):
+    k_dc = panel.widgets["admittance.K_Dc/tuned"]
+    assert k_dc.label == "K_Dc X [N*s^g/mm]" and k_dc.max == 1000.0
+    cmd = panel.receive("admittance.K_Dc/tuned", 7.5, client_id=1)
+    assert dict(cmd.args)["K_Dc"] == (7.5, 5.0, 5.0, 10.0, 10.0, 10.0)
+    panel.set_tuned_axis(4)
+    assert k_dc.label == "K_Dc RY [N*m*s^g/deg]" and k_dc.value == 10.0
+    cmd = panel.receive("admittance.K_Dc/tuned", 12.0, client_id=1)
+    assert dict(cmd.args)["K_Dc"] == (7.5, 5.0, 5.0, 10.0, 12.0, 10.0)  # the pending X kept
+    assert panel.receive("admittance.K_Pc/tuned", -1.0, client_id=1) is None
+    with pytest.raises(ValueError):
+        panel.set_tuned_axis(6)

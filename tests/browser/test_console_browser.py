@@ -230,8 +230,7 @@ def test_injected_force_raises_alpha_and_moves_the_segment(app, page):
     x0 = node_position(page, "/robot/platform")[0]
     face_x0 = runtime.latest().face_pose[0]
     click_tab(page, "Inject")
-    fx = page.locator(f'[id="{control_id(page, "force [N]")}"]')
-    set_box(fx, "20")
+    set_box(slider_box(page, "F_x [N]"), "20")
     wait_until(lambda: console.panel.local["inject.force"][0] == 20.0, 10)
     click_button(page, "Apply wrench")
     wait_until(lambda: runtime.latest().wrench_injected[0] > 19.0, 10, message="20 N injected")

@@ -40,6 +40,14 @@ def page(app, browser):
     page.close()
 
 
+@pytest.fixture(scope="module")
+def other(app, browser):
+    """A second browser page on the same console."""
+    other = open_console(browser, app[2])
+    yield other
+    other.close()
+
+
 def in_viewport(page, locator) -> bool:
     box = locator.bounding_box()
     if box is None:
@@ -138,3 +146,105 @@ def test_strip_is_in_view_and_moves_after_a_step_with_tune_and_inject_open(app, 
         runtime.submit(Command.make("release"))
         wait_until(lambda: abs(runtime.latest().wrench_injected[0]) < 1e-9, 10)
     runtime.submit(Command.make("pause"))
+
+
+def slider_parts(page, label):
+    """(slider root, its exact number box) of the slider labelled ``label``."""
+    slider = page.locator(f'[id="{control_id(page, label)}"]')
+    return slider, slider.locator("xpath=..").locator("input:not([type=hidden])").first
+
+
+def drag_slider(page, slider, fraction: float) -> None:
+    """Press the thumb and drag it to ``fraction`` of the track, in small mouse moves."""
+    thumb = slider.locator(".mantine-Slider-thumb").first
+    t, track = thumb.bounding_box(), slider.bounding_box()
+    y = t["y"] + t["height"] / 2
+    page.mouse.move(t["x"] + t["width"] / 2, y)
+    page.mouse.down()
+    page.mouse.move(track["x"] + fraction * track["width"], y, steps=12)
+    page.mouse.up()
+
+
+class Watch:
+    """Polls a value of the runtime in a thread: (tick, value) pairs as the loop runs."""
+
+    def __init__(self, read):
+        import threading
+
+        self.samples, self._read, self._stop = [], read, threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while not self._stop.is_set():
+            self.samples.append(self._read())
+            time.sleep(0.0005)
+
+    def stop(self):
+        self._stop.set()
+        self._thread.join()
+        return self.samples
+
+
+def test_k_dc_slider_drag_reaches_the_loop_bumpless_and_every_browser_shows_it(app, page, other):
+    from app.console.specs import params_view
+    from app.tuning import GAIN_RAMP_TICKS
+
+    runtime, _console, _ = app
+    try:
+        runtime.submit(Command.make("run"))
+        click_tab(page, "Tune")
+        click_tab(other, "Tune")
+        label = "K_Dc X [N*s^g/mm]"
+        slider, box = slider_parts(page, label)
+        loop = runtime.loop  # the law's coefficient in use, read where the loop runs
+        watch = Watch(lambda: (loop.tick_count, float(loop.admittance.params.K_Dc[0]) / 1e3))
+        drag_slider(page, slider, 0.3)
+        value = lambda: params_view(runtime.latest())["admittance.K_Dc"][0]  # noqa: E731
+        wait_until(lambda: value() > 100.0, 10, message="K_Dc dragged to ~300 in the loop")
+        time.sleep(0.5)  # the drag's last value sent and ramped in
+        wait_until(lambda: float(box.input_value()) == value(), 10, message="box = loop")
+        other_box = slider_parts(other, label)[1]
+        wait_until(lambda: float(other_box.input_value()) == value(), 10, message="2nd browser")
+        samples = watch.stop()
+        final = value()
+        assert loop.admittance.params.K_Dc[0] / 1e3 == pytest.approx(final)
+        ticks = np.array([s[0] for s in samples], dtype=float)
+        k = np.array([s[1] for s in samples])
+        moved = np.diff(ticks) > 0
+        rate = np.abs(np.diff(k))[moved] / np.diff(ticks)[moved]
+        assert rate.max() <= (final - 5.0) / GAIN_RAMP_TICKS * 1.001  # ramped, never a jump
+        # the range is the enforced one: past the end the slider stops at 1000
+        drag_slider(page, slider, 1.5)
+        wait_until(lambda: value() == 1000.0, 10, message="K_Dc at the slider's end, 1000")
+        box.fill("1200")  # typed beyond it: refused by the server, the loop keeps 1000
+        wait_until(lambda: "console refused" in page.inner_text("body"), 10)
+        assert value() == 1000.0
+    finally:
+        runtime.submit(Command.make("admittance", K_Dc=(5.0, 5.0, 5.0, 10.0, 10.0, 10.0)))
+        runtime.submit(Command.make("pause"))
+
+
+def test_injected_fx_slider_drag_pushes_live_and_every_browser_shows_it(app, page, other):
+    runtime, console, _ = app
+    try:
+        runtime.submit(Command.make("run"))
+        click_tab(page, "Inject")
+        click_tab(other, "Inject")
+        page.locator(f'[id="{control_id(page, "profile")}"]').click()
+        page.get_by_role("option", name="hold", exact=True).click()
+        wait_until(lambda: console.panel.local["inject.profile"] == "hold", 10)
+        slider, box = slider_parts(page, "F_x [N]")
+        drag_slider(page, slider, 0.6)  # -200 .. 200 N: about +40 N
+        fx = lambda: runtime.latest().wrench_injected[0]  # noqa: E731
+        wait_until(lambda: fx() > 20.0, 10, message="F_x pushed live into the loop")
+        time.sleep(0.5)
+        wait_until(lambda: float(box.input_value()) == fx(), 10, message="box = loop")
+        other_box = slider_parts(other, "F_x [N]")[1]
+        wait_until(lambda: float(other_box.input_value()) == fx(), 10, message="2nd browser")
+        assert console.strip.axis == 0  # the strip follows the pushed axis
+        drag_slider(page, slider, -0.5)
+        wait_until(lambda: fx() == -200.0, 10, message="F_x at the slider's end, -200 N")
+    finally:
+        runtime.submit(Command.make("release"))
+        runtime.submit(Command.make("pause"))
