@@ -19,10 +19,7 @@ from __future__ import annotations
 import json
 
 ESTOP_KEY = "Escape"
-ESTOP_KEY_HELP = (
-    "**Esc** = E-STOP from anywhere on the page (also while typing in a box); "
-    "**Clear E-stop** is on the Run tab"
-)
+ESTOP_KEY_HELP = "key **Esc** = E-STOP, anywhere on the page; clear it on the Run tab"
 
 
 def estop_key_script(button_label: str = "E-STOP", key: str = ESTOP_KEY) -> str:

@@ -16,6 +16,8 @@ from collections.abc import Callable
 from app.console.specs import AXES, STRIP_AXIS, ConsoleInputError
 from app.console.strip import LiveStrip, units
 
+PIN_LABELS = ("Pin as reference", "Clear pin")
+TABLE_ROWS = 3  # the last three steps: the Live panel must fit 1000 px without scrolling
 _SHOWN = (1000.0,) * 3 + (180.0 / math.pi,) * 3  # m, rad -> mm, deg
 
 
@@ -43,17 +45,16 @@ def readout_markdown(readouts, active=None) -> str:
         f"face: rise {_f(r.face_rise_s, '.3f')} s, overshoot {_f(r.face_overshoot_pct, '.1f')} "
         f"%, settling {_f(r.face_settling_s, '.2f')} s, offset {_f(r.face_offset * s, '+.3f')} "
         f"{off}",
-        f"gains: M_D {g['M_D']:g}, K_Dc {g['K_Dc']:g}, K_Pc {g['K_Pc']:g}, beta {g['beta']:g}, "
-        f"gamma {g['gamma']:g} ({g['order']}, {g['damping']})",
+        f"law: {g['order']}, {g['damping']} damping; gains of each step below",
     ]
     table = [
-        "| axis | K_Dc | K_Pc | beta | gamma | rise s | OS % | settle s |",
-        "|---|---|---|---|---|---|---|---|",
+        "| axis | M_D | K_Dc | K_Pc | beta | gamma | rise s | OS % | settle s |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in reversed(readouts):  # newest first
+    for r in reversed(readouts[-TABLE_ROWS:]):  # newest first
         g = dict(r.gains)
         table.append(
-            f"| {AXES[r.axis]} | {g['K_Dc']:g} | {g['K_Pc']:g} | {g['beta']:g} | "
+            f"| {AXES[r.axis]} | {g['M_D']:g} | {g['K_Dc']:g} | {g['K_Pc']:g} | {g['beta']:g} | "
             f"{g['gamma']:g} | {_f(r.rise_s, '.3f')} | {_f(r.overshoot_pct, '.1f')} | "
             f"{_f(r.settling_s, '.2f')} |"
         )
@@ -95,13 +96,11 @@ class ReadoutView:
         self.axis = gui.add_dropdown(
             STRIP_AXIS.label, AXES, initial_value=AXES[strip.axis], hint=STRIP_AXIS.hint
         )
-        self.pin_button = gui.add_button("Pin as reference", hint="draw this response faintly")
-        self.unpin_button = gui.add_button("Clear pin")
+        self.pin_buttons = gui.add_button_group("reference", PIN_LABELS)
         self.text = gui.add_markdown(readout_markdown(()))
         self._newest = None
         self.axis.on_update(self._on_axis)
-        self.pin_button.on_click(self._on_pin)
-        self.unpin_button.on_click(self._on_unpin)
+        self.pin_buttons.on_click(self._on_pin)
 
     def _allowed(self, client_id) -> bool:
         if client_id is None:
@@ -140,10 +139,9 @@ class ReadoutView:
     async def _on_pin(self, event) -> None:
         if not self._allowed(event.client_id):
             return
-        self.pin()
-
-    async def _on_unpin(self, event) -> None:
-        if self._allowed(event.client_id):
+        if event.target.value == PIN_LABELS[0]:
+            self.pin()
+        elif event.target.value == PIN_LABELS[1]:
             self.strip.unpin()
 
     def pin(self) -> bool:

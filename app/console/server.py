@@ -25,6 +25,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from app.console.access import TOKEN_REFUSAL, ControlLease, TokenGate, guard_server, token_url
+from app.console.docking_view import DockingView
 from app.console.estop_key import install_estop_key
 from app.console.live_panel import LivePanel
 from app.console.panels import ControlPanel, client_name
@@ -141,6 +142,9 @@ class Console:
                 self.panel.refuse,
                 on_axis=self.panel.set_tuned_axis,  # the Tune tab's axis sliders follow it
             )
+            self.docking = DockingView(gui, runtime.fixed_face_pose())
+        # a camera preset moves only the pressing browser's own camera: watchers may use it
+        self.guard.open_uuids |= {self.docking.buttons._impl.uuid}
         self.scene = ConsoleScene(server, runtime.geometry, runtime.fixed_face_pose())
         self._drag_client: int | None = None
         self._drag_lock = threading.Lock()
@@ -222,6 +226,7 @@ class Console:
             if self._drag_client == client.client_id:
                 self._end_drag()  # its injected wrench ramps to zero
         self.lease.release(client.client_id)
+        self.docking.forget(client.client_id)
 
     def _drag_pull(self, snap: Snapshot) -> None:
         with self._drag_lock:
@@ -251,6 +256,7 @@ class Console:
         if fixed_key != self._fixed_key:  # the fixed face can move with a scenario or reset
             self._fixed_key = fixed_key
             self.scene.set_fixed_face(*self.runtime.fixed_face_pose())
+            self.docking.set_fixed_face(*self.runtime.fixed_face_pose())
         if new:
             with self.server.atomic():
                 self.scene.update(snap)
@@ -260,6 +266,7 @@ class Console:
         if self._frame % self._every_plot == 0:
             self.plots.refresh()
             self.strip.refresh()
+            self.docking.update(snap, self.server.get_clients())  # and the following cameras
             self.scene.flush_paths()
         if self._frame % self._every_sync == 0:
             self.panel.sync_soon(snap)  # on viser's event loop (app/console/panels.py)

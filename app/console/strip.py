@@ -104,7 +104,7 @@ class LiveStrip:
             title=self._alpha_title(),
             scales={**x, "y": uplot.Scale(auto=False, range=(0.0, 1.05)), "kd": uplot.Scale()},
             axes=(uplot.Axis(), uplot.Axis(scale="y"), uplot.Axis(scale="kd", side=1)),
-            aspect=2.6,
+            aspect=3.4,
             legend=uplot.Legend(show=True),
         )
         self.offset_chart = gui.add_uplot(
@@ -113,7 +113,7 @@ class LiveStrip:
             title=self._offset_title(),
             scales={**x, "y": uplot.Scale(), "f": uplot.Scale()},
             axes=(uplot.Axis(), uplot.Axis(scale="y"), uplot.Axis(scale="f", side=1)),
-            aspect=2.0,
+            aspect=2.6,
             legend=uplot.Legend(show=True),
         )
 

@@ -111,7 +111,7 @@ def test_readout_text_shows_metrics_in_paper_units_and_the_gain_table():
     )
     text = readout_markdown((r,))
     parts = ("+20 N on X", "2.5 mm", "rise 1.030 s", "overshoot 7.6 %", "settling 5.12 s")
-    parts += ("offset +0.036 mm", "settling - s", "| X | 5 | 8 | 1.2 | 0.9 | 1.030 | 7.6 |")
+    parts += ("offset +0.036 mm", "settling - s", "| X | 5 | 5 | 8 | 1.2 | 0.9 | 1.030 | 7.6 |")
     for part in parts:
         assert part in text, part
     assert newest_step(Snapshot(step_readouts=(r,))) == (0.5, 6.6)

@@ -248,3 +248,64 @@ def test_injected_fx_slider_drag_pushes_live_and_every_browser_shows_it(app, pag
     finally:
         runtime.submit(Command.make("release"))
         runtime.submit(Command.make("pause"))
+
+
+def test_readout_of_a_20_n_x_step_matches_step_metrics_on_the_tick_records(app, page):
+    """Apply a 20 N X step from the Inject tab with the paper's gains; the readout the page
+    shows has the rise time and overshoot that control/step_metrics.py gives on every tick's
+    record of the loop (kept by wrapping the loop's tick, in the loop's thread)."""
+    import re
+
+    from control.step_metrics import step_metrics
+
+    runtime, console, _ = app
+    loop = runtime.loop
+    runtime.submit(Command.make("reset"))
+    wait_until(lambda: runtime.latest().tick == 0, 10)
+    records, tick = [], loop.tick
+
+    def recording_tick():
+        advanced = tick()
+        if advanced:
+            records.append(loop.record)
+        return advanced
+
+    loop.tick = recording_tick
+    try:
+        runtime.submit(Command.make("run"))
+        wait_until(lambda: runtime.latest().t > 0.5, 15, message="past the tare")
+        click_tab(page, "Inject")
+        page.locator(f'[id="{control_id(page, "profile")}"]').click()
+        page.get_by_role("option", name="step", exact=True).click()
+        box = slider_parts(page, "F_x [N]")[1]
+        for label in ("F_x [N]", "F_y [N]", "F_z [N]", "T_x [N*m]", "T_y [N*m]", "T_z [N*m]"):
+            slider_parts(page, label)[1].fill("0")
+        box.fill("20")
+        wait_until(lambda: console.panel.local["inject.force"] == (20.0, 0.0, 0.0), 10)
+        n_before = len(runtime.latest().step_readouts)
+        page.get_by_role("button", name="Apply wrench", exact=True).first.click()
+        wait_until(lambda: len(runtime.latest().step_readouts) > n_before, 20, message="a readout")
+        shown = wait_until(
+            lambda: re.search(
+                r"step \+20 N on X.*?x_e: rise ([0-9.]+) s, overshoot ([0-9.]+) %",
+                page.inner_text("body"),
+                re.S,
+            ),
+            10,
+            message="the readout on the page",
+        )
+    finally:
+        loop.tick = tick
+        runtime.submit(Command.make("release"))
+        runtime.submit(Command.make("pause"))
+    r = runtime.latest().step_readouts[-1]
+    w = np.array([rec.wrench_injected[0] for rec in records])
+    i = int(np.flatnonzero(np.diff(w) != 0.0)[0])  # records[i]: the last tick before the step
+    window = [rec for rec in records[i:] if rec.t <= r.t_end + 1e-12]
+    t = np.array([rec.t for rec in window]) - window[0].t
+    y = np.array([rec.x_e[0] for rec in window]) - window[0].x_e[0]
+    k_p = float(loop.admittance_params.K_Pc[0])
+    assert k_p == pytest.approx(8000.0)  # the paper's 8 N/mm
+    ref = step_metrics(t, y, 20.0 / k_p)
+    assert float(shown.group(1)) == pytest.approx(ref.rise_time_s, abs=0.005)  # one tick
+    assert float(shown.group(2)) == pytest.approx(ref.overshoot_pct, abs=0.05)
