@@ -1,10 +1,15 @@
-"""Console figures with one real browser connected and plots at 20 Hz.
+"""Console figures with real browsers connected, for the default start (the loop in its own
+process) and for ``--in-process`` (the loop in a thread of the console process).
 
-For the loop in a thread of the console process and in its own process (``--isolate``):
-tick lateness p50/p99 at 200 Hz, console server CPU, and the latency from an injected wrench
-(+20 N on X) to alpha rising above 0.5 in the plot data the console ships to the page.
+Per mode and number of browsers (1 and 3): tick lateness p50/p99 at 200 Hz (medians of the
+loop's own rolling figures over the window), overruns counted while running during the
+window, console-process CPU (the loop's child process not included), then on the first page:
+the time from a slider's last value (what a release sends: the tuned-axis K_Dc box set at
+once) to that value in the loop's parameters, and the time from "Apply wrench" (a 20 N X
+step) to alpha > 0.5 in the strip's data and to the step's readout on the page (the readout
+closes once x_e has stayed in the 2 % band for 1 s: most of that time is the response).
 
-    python benchmarks/console_latency.py [--seconds 20]
+    python benchmarks/console_latency.py [--seconds 20] [--browsers 1 3] [--modes process thread]
 
 Needs Debian's chromium (scripts/setup.sh). The machine is shared: quote the medians.
 """
@@ -13,45 +18,57 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import resource
 import shutil
 import statistics
+import sys
 import tempfile
 import time
+from pathlib import Path
 
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "browser"))
+from conftest import CHROMIUM_ARGS, click_tab, control_id, open_console
 
 
-def _cpu_seconds(children: bool) -> float:
-    who = resource.RUSAGE_CHILDREN if children else resource.RUSAGE_SELF
-    r = resource.getrusage(who)
+def _cpu_seconds() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
 
 
-def measure(mode: str, seconds: float, page) -> dict:
+def _wait(predicate, timeout: float) -> float | None:
+    """Seconds until ``predicate()`` holds (polled every ms), None after ``timeout``."""
+    t0 = time.perf_counter()
+    while not predicate():
+        if time.perf_counter() - t0 > timeout:
+            return None
+        time.sleep(0.001)
+    return time.perf_counter() - t0
+
+
+def _slider_box(page, label):
+    slider = page.locator(f'[id="{control_id(page, label)}"]')
+    return slider.locator("xpath=..").locator("input:not([type=hidden])").first
+
+
+def measure(mode: str, browsers: int, seconds: float, context) -> dict:
     from app.console import build_console, make_server
+    from app.console.specs import params_view
     from app.messages import Command
     from app.runtime import ProcessRuntime, Runtime
 
     runtime = (ProcessRuntime if mode == "process" else Runtime)(speed=1.0)
     server = make_server("127.0.0.1", 0)
-    console = build_console(server, runtime, environment_map=False, plot_hz=20.0)
     runtime.start()
-    runtime.submit(Command.make("run"))
+    console = build_console(server, runtime, environment_map=False)
+    pages = []
     try:
-        page.goto(f"http://127.0.0.1:{server.get_port()}/")
-        page.wait_for_selector("canvas", timeout=30_000)
+        url = f"http://127.0.0.1:{server.get_port()}/"
+        pages = [open_console(context, url, timeout_ms=180_000) for _ in range(browsers)]
+        runtime.submit(Command.make("run"))
         time.sleep(3.0)  # warm-up: tare, first frames
-        cpu0, wall0 = _cpu_seconds(False), time.perf_counter()
+        over0 = runtime.latest().overruns
+        cpu0, wall0 = _cpu_seconds(), time.perf_counter()
         p50, p99 = [], []
         t_end = time.perf_counter() + seconds
         while time.perf_counter() < t_end:
@@ -59,27 +76,53 @@ def measure(mode: str, seconds: float, page) -> dict:
             snap = runtime.latest()
             p50.append(snap.lateness_p50_ms)
             p99.append(snap.lateness_p99_ms)
-        cpu = (_cpu_seconds(False) - cpu0) / (time.perf_counter() - wall0)
+        cpu = (_cpu_seconds() - cpu0) / (time.perf_counter() - wall0)
         snap = runtime.latest()
-        alpha_x = console.plots.handles[0].data[1]
-        t_inject = time.perf_counter()
-        runtime.submit(Command.make("inject", profile="step", wrench=(20.0, 0, 0, 0, 0, 0)))
-        while console.plots.handles[0].data[1][-1] <= 0.5:
-            if time.perf_counter() - t_inject > 10.0:
-                break
-            time.sleep(0.001)
-        latency = time.perf_counter() - t_inject
-        del alpha_x
+        page = pages[0]
+        click_tab(page, "Tune")
+        box = _slider_box(page, "K_Dc X [N*s^g/mm]")
+        slider_s = []
+        for value in (6.0, 7.5, 9.0, 6.5, 5.0):
+            box.fill(f"{value:g}")
+            t = _wait(lambda v=value: params_view(runtime.latest())["admittance.K_Dc"][0] == v, 20)
+            if t is not None:
+                slider_s.append(t)
+        click_tab(page, "Inject")
+        _slider_box(page, "F_x [N]").fill("20")
+        _wait(lambda: console.panel.local["inject.force"][0] == 20.0, 20)
+        n = len(runtime.latest().step_readouts)
+        page.get_by_role("button", name="Apply wrench", exact=True).first.click()
+        t0 = time.perf_counter()
+        to_plot = _wait(lambda: console.strip.alpha_chart.data[1][-1] > 0.5, 20)
+        t_plot = time.perf_counter() - t0  # what the readout's wait adds to
+        pattern = re.compile(r"step \+20 N on X at t = ([0-9.]+)")
+
+        def readout_shown():
+            snaps = runtime.latest().step_readouts
+            if len(snaps) <= n:
+                return False
+            m = pattern.search(page.inner_text("body"))
+            return m is not None and float(m.group(1)) == round(snaps[-1].t_step, 2)
+
+        to_readout = _wait(readout_shown, 30)
+        readouts = runtime.latest().step_readouts
+        settled = readouts[-1] if len(readouts) > n else None
         return {
             "mode": mode,
+            "browsers": browsers,
             "lateness_p50_ms": statistics.median(p50),
             "lateness_p99_ms": statistics.median(p99),
-            "overruns": snap.overruns,
+            "overruns": snap.overruns - over0,
             "real_time_factor": snap.real_time_factor,
             "console_cpu_pct": 100.0 * cpu,
-            "inject_to_plot_ms": 1e3 * latency,
+            "slider_to_loop_ms": 1e3 * statistics.median(slider_s) if slider_s else float("nan"),
+            "inject_to_plot_ms": 1e3 * to_plot if to_plot is not None else float("nan"),
+            "inject_to_readout_s": float("nan") if to_readout is None else to_readout + t_plot,
+            "readout_window_s": (settled.t_end - settled.t_step) if settled else float("nan"),
         }
     finally:
+        for p in pages:
+            p.close()
         console.stop()
         runtime.stop()
         server.stop()
@@ -88,6 +131,8 @@ def measure(mode: str, seconds: float, page) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--browsers", type=int, nargs="+", default=[1, 3])
+    parser.add_argument("--modes", nargs="+", default=["process", "thread"])
     args = parser.parse_args()
     from playwright.sync_api import sync_playwright
 
@@ -97,24 +142,29 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
         context = pw.chromium.launch_persistent_context(
-            profile, executable_path=chromium, headless=True, args=CHROMIUM_ARGS
+            profile,
+            executable_path=chromium,
+            headless=True,
+            args=list(CHROMIUM_ARGS),
+            viewport={"width": 1600, "height": 1000},
         )
-        page = context.new_page()
-        for mode in ("thread", "process"):
-            rows.append(measure(mode, args.seconds, page))
+        for mode in args.modes:
+            for n in args.browsers:
+                rows.append(measure(mode, n, args.seconds, context))
         context.close()
+    print(f"{args.seconds:.0f} s window per row, 1600x1000 pages, pid {os.getpid()}, "
+          f"load average {os.getloadavg()[0]:.1f}")  # fmt: skip
     print(
-        f"one browser connected, plots at 20 Hz, {args.seconds:.0f} s per mode, pid {os.getpid()}"
-    )
-    print(
-        f"{'mode':<8} {'lateness p50':>13} {'p99':>8} {'overruns':>9} {'RTF':>6} "
-        f"{'server CPU':>11} {'inject->plot':>13}"
+        f"{'mode':<8} {'pages':>5} {'p50 ms':>7} {'p99 ms':>7} {'overruns':>9} {'RTF':>5} "
+        f"{'console CPU':>12} {'slider->loop':>13} {'step->plot':>11} {'step->readout':>14}"
     )
     for r in rows:
         print(
-            f"{r['mode']:<8} {r['lateness_p50_ms']:>10.2f} ms {r['lateness_p99_ms']:>5.2f} ms "
-            f"{r['overruns']:>9d} {r['real_time_factor']:>6.2f} {r['console_cpu_pct']:>9.0f} % "
-            f"{r['inject_to_plot_ms']:>10.0f} ms"
+            f"{r['mode']:<8} {r['browsers']:>5} {r['lateness_p50_ms']:>7.2f} "
+            f"{r['lateness_p99_ms']:>7.2f} {r['overruns']:>9d} {r['real_time_factor']:>5.2f} "
+            f"{r['console_cpu_pct']:>10.0f} % {r['slider_to_loop_ms']:>10.0f} ms "
+            f"{r['inject_to_plot_ms']:>8.0f} ms {r['inject_to_readout_s']:>11.2f} s "
+            f"(response window {r['readout_window_s']:.2f} s)"
         )
 
 

@@ -89,10 +89,10 @@ def wait_until(predicate, timeout: float = 20.0, interval: float = 0.05, message
     pytest.fail(f"timed out after {timeout} s: {message or predicate} (last: {last!r})")
 
 
-def open_console(context, url: str):
+def open_console(context, url: str, timeout_ms: int = PAGE_TIMEOUT_MS):
     """A new page on the console, returned once the viser GUI and the 3D scene are up."""
     page = context.new_page()
-    page.set_default_timeout(PAGE_TIMEOUT_MS)
+    page.set_default_timeout(timeout_ms)
     page.goto(url)
     page.wait_for_selector("canvas", state="attached")
     page.get_by_text("sim time", exact=False).first.wait_for()

@@ -15,6 +15,10 @@ from app.console import build_console, make_server
 from app.messages import Command
 
 VIEWPORT = {"width": 1600, "height": 1000}
+# two software-rendered pages (SwiftShader) at 1600x1000 on a shared 2-core machine: a click
+# took 10-30 s under a load average of 20, so these pages wait longer than the default
+SLOW_MS = 120_000
+WAIT_S = 60.0
 TABS = ("Run", "Tune", "Inject", "Plots")
 
 
@@ -34,7 +38,7 @@ def app():
 
 @pytest.fixture(scope="module")
 def page(app, browser):
-    page = open_console(browser, app[2])
+    page = open_console(browser, app[2], timeout_ms=SLOW_MS)
     page.set_viewport_size(VIEWPORT)
     yield page
     page.close()
@@ -43,7 +47,7 @@ def page(app, browser):
 @pytest.fixture(scope="module")
 def other(app, browser):
     """A second browser page on the same console."""
-    other = open_console(browser, app[2])
+    other = open_console(browser, app[2], timeout_ms=SLOW_MS)
     yield other
     other.close()
 
@@ -76,7 +80,7 @@ def scroll_control_panel_down(page) -> None:
 def leave_estop(runtime) -> None:
     """Reset (leaves the E-stop at once; the explicit clear waits for rest)."""
     runtime.submit(Command.make("reset"))
-    wait_until(lambda: runtime.latest().run_state == "paused", 10, message="E-stop left")
+    wait_until(lambda: runtime.latest().run_state == "paused", WAIT_S, message="E-stop left")
 
 
 @pytest.mark.parametrize("tab", TABS)
@@ -87,7 +91,7 @@ def test_estop_is_in_view_and_latches_with_each_tab_open(app, page, tab):
     time.sleep(0.2)
     assert in_viewport(page, estop_button(page)), f"E-STOP out of view with {tab} open"
     estop_button(page).click()
-    wait_until(lambda: runtime.latest().run_state == "estop", 10, message="E-stop engaged")
+    wait_until(lambda: runtime.latest().run_state == "estop", WAIT_S, message="E-stop engaged")
     runtime.submit(Command.make("run"))  # latched: run does not leave it
     time.sleep(0.3)
     assert runtime.latest().run_state == "estop"
@@ -106,7 +110,7 @@ def test_escape_key_is_estop_even_while_typing_in_a_number_box(app, page):
     assert runtime.latest().run_state == "paused"
     assert page.evaluate("() => window.__stewartEstopKeyPresses") == 0
     box.press("Escape")
-    wait_until(lambda: runtime.latest().run_state == "estop", 10, message="Esc engaged E-stop")
+    wait_until(lambda: runtime.latest().run_state == "estop", WAIT_S, message="Esc engaged E-stop")
     assert page.evaluate("() => window.__stewartEstopKeyPresses") == 1
     assert "Esc" in page.inner_text("body")  # the key is documented on the page
     leave_estop(runtime)
@@ -125,26 +129,31 @@ def test_strip_is_in_view_and_moves_after_a_step_with_tune_and_inject_open(app, 
     runtime, console, _ = app
     runtime.submit(Command.make("reset"))
     runtime.submit(Command.make("run"))
-    wait_until(lambda: runtime.latest().t > 0.5, 15, message="running past the tare")
+    wait_until(lambda: runtime.latest().t > 0.5, WAIT_S, message="running past the tare")
     for tab in ("Tune", "Inject"):
         click_tab(page, tab)
         scroll_control_panel_down(page)
         box = chart(page, "X: alpha")
         assert in_viewport(page, box), f"alpha chart out of view with {tab} open"
-        wait_until(lambda: max(console.strip.alpha_chart.data[1][-20:]) < 0.5, 15)
+        wait_until(lambda: max(console.strip.alpha_chart.data[1][-20:]) < 0.5, WAIT_S)
         time.sleep(0.5)
         clip = box.bounding_box()  # (the chart redraws all the time: never "stable")
         before = Image.open(io.BytesIO(page.screenshot(clip=clip))).convert("L")
         runtime.submit(Command.make("inject", profile="step", wrench=(20.0, 0, 0, 0, 0, 0)))
         wait_until(
-            lambda: console.strip.alpha_chart.data[1][-1] > 0.9, 10, message="alpha in the strip"
+            lambda: console.strip.alpha_chart.data[1][-1] > 0.9,
+            WAIT_S,
+            message="alpha in the strip",
         )
-        time.sleep(0.5)
-        after = Image.open(io.BytesIO(page.screenshot(clip=clip))).convert("L")
-        diff = np.asarray(ImageChops.difference(before, after), dtype=float)
-        assert np.mean(diff > 40) > 0.002, f"the alpha chart's pixels did not move ({tab})"
+
+        def pixels_moved(clip=clip, before=before):
+            after = Image.open(io.BytesIO(page.screenshot(clip=clip))).convert("L")
+            diff = np.asarray(ImageChops.difference(before, after), dtype=float)
+            return np.mean(diff > 40) > 0.002
+
+        wait_until(pixels_moved, WAIT_S, interval=0.5, message=f"alpha chart redrawn ({tab})")
         runtime.submit(Command.make("release"))
-        wait_until(lambda: abs(runtime.latest().wrench_injected[0]) < 1e-9, 10)
+        wait_until(lambda: abs(runtime.latest().wrench_injected[0]) < 1e-9, WAIT_S)
     runtime.submit(Command.make("pause"))
 
 
@@ -201,11 +210,11 @@ def test_k_dc_slider_drag_reaches_the_loop_bumpless_and_every_browser_shows_it(a
         watch = Watch(lambda: (loop.tick_count, float(loop.admittance.params.K_Dc[0]) / 1e3))
         drag_slider(page, slider, 0.3)
         value = lambda: params_view(runtime.latest())["admittance.K_Dc"][0]  # noqa: E731
-        wait_until(lambda: value() > 100.0, 10, message="K_Dc dragged to ~300 in the loop")
+        wait_until(lambda: value() > 100.0, WAIT_S, message="K_Dc dragged to ~300 in the loop")
         time.sleep(0.5)  # the drag's last value sent and ramped in
-        wait_until(lambda: float(box.input_value()) == value(), 10, message="box = loop")
+        wait_until(lambda: float(box.input_value()) == value(), WAIT_S, message="box = loop")
         other_box = slider_parts(other, label)[1]
-        wait_until(lambda: float(other_box.input_value()) == value(), 10, message="2nd browser")
+        wait_until(lambda: float(other_box.input_value()) == value(), WAIT_S, message="2nd browser")
         samples = watch.stop()
         final = value()
         assert loop.admittance.params.K_Dc[0] / 1e3 == pytest.approx(final)
@@ -216,9 +225,9 @@ def test_k_dc_slider_drag_reaches_the_loop_bumpless_and_every_browser_shows_it(a
         assert rate.max() <= (final - 5.0) / GAIN_RAMP_TICKS * 1.001  # ramped, never a jump
         # the range is the enforced one: past the end the slider stops at 1000
         drag_slider(page, slider, 1.5)
-        wait_until(lambda: value() == 1000.0, 10, message="K_Dc at the slider's end, 1000")
+        wait_until(lambda: value() == 1000.0, WAIT_S, message="K_Dc at the slider's end, 1000")
         box.fill("1200")  # typed beyond it: refused by the server, the loop keeps 1000
-        wait_until(lambda: "console refused" in page.inner_text("body"), 10)
+        wait_until(lambda: "console refused" in page.inner_text("body"), WAIT_S)
         assert value() == 1000.0
     finally:
         runtime.submit(Command.make("admittance", K_Dc=(5.0, 5.0, 5.0, 10.0, 10.0, 10.0)))
@@ -233,18 +242,18 @@ def test_injected_fx_slider_drag_pushes_live_and_every_browser_shows_it(app, pag
         click_tab(other, "Inject")
         page.locator(f'[id="{control_id(page, "profile")}"]').click()
         page.get_by_role("option", name="hold", exact=True).click()
-        wait_until(lambda: console.panel.local["inject.profile"] == "hold", 10)
+        wait_until(lambda: console.panel.local["inject.profile"] == "hold", WAIT_S)
         slider, box = slider_parts(page, "F_x [N]")
         drag_slider(page, slider, 0.6)  # -200 .. 200 N: about +40 N
         fx = lambda: runtime.latest().wrench_injected[0]  # noqa: E731
-        wait_until(lambda: fx() > 20.0, 10, message="F_x pushed live into the loop")
+        wait_until(lambda: fx() > 20.0, WAIT_S, message="F_x pushed live into the loop")
         time.sleep(0.5)
-        wait_until(lambda: float(box.input_value()) == fx(), 10, message="box = loop")
+        wait_until(lambda: float(box.input_value()) == fx(), WAIT_S, message="box = loop")
         other_box = slider_parts(other, "F_x [N]")[1]
-        wait_until(lambda: float(other_box.input_value()) == fx(), 10, message="2nd browser")
+        wait_until(lambda: float(other_box.input_value()) == fx(), WAIT_S, message="2nd browser")
         assert console.strip.axis == 0  # the strip follows the pushed axis
         drag_slider(page, slider, -0.5)
-        wait_until(lambda: fx() == -200.0, 10, message="F_x at the slider's end, -200 N")
+        wait_until(lambda: fx() == -200.0, WAIT_S, message="F_x at the slider's end, -200 N")
     finally:
         runtime.submit(Command.make("release"))
         runtime.submit(Command.make("pause"))
@@ -261,7 +270,7 @@ def test_readout_of_a_20_n_x_step_matches_step_metrics_on_the_tick_records(app, 
     runtime, console, _ = app
     loop = runtime.loop
     runtime.submit(Command.make("reset"))
-    wait_until(lambda: runtime.latest().tick == 0, 10)
+    wait_until(lambda: runtime.latest().tick == 0, WAIT_S)
     records, tick = [], loop.tick
 
     def recording_tick():
@@ -273,7 +282,7 @@ def test_readout_of_a_20_n_x_step_matches_step_metrics_on_the_tick_records(app, 
     loop.tick = recording_tick
     try:
         runtime.submit(Command.make("run"))
-        wait_until(lambda: runtime.latest().t > 0.5, 15, message="past the tare")
+        wait_until(lambda: runtime.latest().t > 0.5, WAIT_S, message="past the tare")
         click_tab(page, "Inject")
         page.locator(f'[id="{control_id(page, "profile")}"]').click()
         page.get_by_role("option", name="step", exact=True).click()
@@ -281,17 +290,19 @@ def test_readout_of_a_20_n_x_step_matches_step_metrics_on_the_tick_records(app, 
         for label in ("F_x [N]", "F_y [N]", "F_z [N]", "T_x [N*m]", "T_y [N*m]", "T_z [N*m]"):
             slider_parts(page, label)[1].fill("0")
         box.fill("20")
-        wait_until(lambda: console.panel.local["inject.force"] == (20.0, 0.0, 0.0), 10)
+        wait_until(lambda: console.panel.local["inject.force"] == (20.0, 0.0, 0.0), WAIT_S)
         n_before = len(runtime.latest().step_readouts)
         page.get_by_role("button", name="Apply wrench", exact=True).first.click()
-        wait_until(lambda: len(runtime.latest().step_readouts) > n_before, 20, message="a readout")
+        wait_until(
+            lambda: len(runtime.latest().step_readouts) > n_before, WAIT_S, message="a readout"
+        )
         shown = wait_until(
             lambda: re.search(
                 r"step \+20 N on X.*?x_e: rise ([0-9.]+) s, overshoot ([0-9.]+) %",
                 page.inner_text("body"),
                 re.S,
             ),
-            10,
+            WAIT_S,
             message="the readout on the page",
         )
     finally:
