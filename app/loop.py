@@ -64,6 +64,7 @@ from app.safety import (
     substep_violation,
 )
 from app.scenarios import Scenario, ScenarioError, make
+from app.step_watch import StepWatch
 from app.substep_kernel import (
     MOTION_ARSMC,
     MOTION_POSITION,
@@ -219,6 +220,7 @@ class DockingLoop:
         self.last_refusal = ""
         self.tick_count = 0
         self._steps_pending = 0
+        self.step_watch = StepWatch()  # step-response readout of the injected wrench
         self.load_scenario(self.config.scenario, dict(self.config.scenario_args))
 
     # -- setup ---------------------------------------------------------------------------------
@@ -284,6 +286,7 @@ class DockingLoop:
         self._safe_hold: np.ndarray | None = None  # leg lengths of the last-resort servo hold
         self._backoff: float | None = None  # sim time the rigid-collision back-off started
         self.overrun_watchdog.reset()
+        self.step_watch.reset()
         self.faults = []
         self.record: TickRecord | None = None
         self._u = np.zeros(6)
@@ -396,7 +399,13 @@ class DockingLoop:
     def _retune_admittance(self, args: dict) -> None:
         """New admittance parameters in paper units, ramped in from the next tick."""
         new = merged_admittance(self.admittance_params, args)
-        self._adm_ramp = (self.admittance_params, new, self.tick_count)
+        old = self.admittance_params
+        if self._adm_ramp is not None:  # mid-ramp (a slider drag): from where the law is now
+            r_old, r_new, start = self._adm_ramp
+            old = blended_admittance(
+                r_old, r_new, min(1.0, (self.tick_count - start) / GAIN_RAMP_TICKS)
+            )
+        self._adm_ramp = (old, new, self.tick_count)
         self.admittance_params = new
 
     def _ramp_admittance(self) -> None:
@@ -487,6 +496,8 @@ class DockingLoop:
             self.last_refusal = f"tick: {exc}"
             self._fault("internal_error")
             self._safe_period()
+        else:
+            self.step_watch.observe(self.record, self.admittance_params)
         return True
 
     def _safe_period(self) -> None:

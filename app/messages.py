@@ -4,7 +4,7 @@ The loop (app/runtime.py) owns the plant and every controller state. Anything el
 console callbacks, a test, a headless experiment) only builds :class:`Command` values and
 submits them; the loop validates and applies them at the next tick boundary, and publishes an
 immutable :class:`Snapshot` after each tick. Both are plain frozen dataclasses of tuples and
-floats so they can be pickled to a separate process (``--isolate``).
+floats so they can be pickled to a separate process (the console's default).
 """
 
 from __future__ import annotations
@@ -96,3 +96,7 @@ class Snapshot:
     contact_force_max: float = 0.0
     pin_depths: Vec6 = ZERO6
     params: tuple[tuple[str, object], ...] = field(default_factory=tuple)
+    # step-response readout (app/step_watch.py): the last closed ones (StepReadout), and
+    # (t_step [s], axis) of the response being recorded, or None
+    step_readouts: tuple = ()
+    step_active: tuple | None = None

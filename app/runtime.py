@@ -1,6 +1,6 @@
 """The runtime the console drives: the loop in a paced background thread, or in its own
-process (``--isolate``), behind one interface: ``submit``, ``latest``, ``start``, ``stop``,
-``health``, ``restart``.
+process (the console's default; ``--in-process`` for the thread), behind one interface:
+``submit``, ``latest``, ``start``, ``stop``, ``health``, ``restart``.
 
 The loop owner (the thread, or the child process) is the only code that touches the plant and
 the controllers. Callers submit :class:`~app.messages.Command` values, applied at the next tick
@@ -96,6 +96,8 @@ def snapshot_of(
         platform_quat_wxyz=(float(w), float(x), float(y), float(z)),
         docking_phase=loop.phase.value,
         params=loop_params(loop),
+        step_readouts=loop.step_watch.readouts,
+        step_active=loop.step_watch.active,
     )
     if stats is not None:
         base.update(
@@ -270,9 +272,10 @@ class Runtime:
 
 
 def paced_tick(loop: DockingLoop, pacer: Pacer, heartbeat: int = 0) -> Snapshot:
-    """Wait for the next deadline, report skipped periods to the loop, tick, snapshot."""
+    """Wait for the next deadline, report skipped periods to the loop, tick, snapshot.
+    Skipped periods count as overruns only while the loop runs (not paused, stopped, held)."""
     before = pacer.overruns
-    pacer.wait()
+    pacer.wait(count=loop.run_state == "running")
     loop.note_overruns(pacer.overruns - before)
     loop.tick()
     return snapshot_of(loop, pacer.stats(), heartbeat)

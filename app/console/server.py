@@ -34,13 +34,18 @@ from app.console.access import (
     guard_server,
     token_url,
 )
+from app.console.docking_view import DockingView
+from app.console.estop_key import install_estop_key
+from app.console.live_panel import LivePanel
 from app.console.loop_view import LoopView
 from app.console.panels import ControlPanel, client_name
 from app.console.plots import LivePlots
 from app.console.pool import POOL_WORKERS, warm_pool
+from app.console.readout import ReadoutView
 from app.console.scene import ConsoleScene, wxyz_to_matrix
 from app.console.specs import DragSpring
 from app.console.status import StatusLine
+from app.console.strip import LiveStrip, followed_axis
 from app.heap import HeapKeeper
 from app.messages import Command, Snapshot
 from app.supervisor import LoopDown
@@ -115,6 +120,7 @@ class Console:
         gui = server.gui
         gui.configure_theme(control_width="large")
         self.status = StatusLine(gui)
+        install_estop_key(server)  # Esc presses E-STOP (app/console/estop_key.py)
         take = gui.add_button("Take control", hint="steer from this browser; the others watch")
 
         async def on_take(event) -> None:  # on viser's event loop: before the next message
@@ -122,12 +128,15 @@ class Console:
 
         take.on_click(on_take)
         tabs = gui.add_tab_group()
+        self.live = LivePanel(gui)
+        self.readout: ReadoutView | None = None
         self.panel = ControlPanel(
             server,
-            self.submit,
+            self._submit,  # self.submit, the strip following the axis worked on
             authorised=self.gate.authorised,
             steer_refusal=self.steer_refusal,
             tabs=tabs,
+            estop_place=self.live.tab,  # E-STOP in the docked Live panel: always in view
         )
         # the guard only checks (a free lease is taken by the first control actually used)
         self.guard.may_steer = lambda cid: self.lease.holder in (None, cid)
@@ -148,6 +157,19 @@ class Console:
         )
         with tabs.add_tab("Plots"):
             self.plots = LivePlots(gui)
+        with self.live.tab:
+            self.live.add_state_line()
+            self.strip = LiveStrip(gui)
+            self.readout = ReadoutView(
+                gui,
+                self.strip,
+                self.panel.refusal,
+                self.panel.refuse,
+                on_axis=self.panel.set_tuned_axis,  # the Tune tab's axis sliders follow it
+            )
+            self.docking = DockingView(gui, runtime.fixed_face_pose())
+        # a camera preset moves only the pressing browser's own camera: watchers may use it
+        self.guard.open_uuids |= {self.docking.buttons._impl.uuid}
         self.scene = ConsoleScene(server, runtime.geometry, runtime.fixed_face_pose())
         self._drag_client: int | None = None
         self._drag_lock = threading.Lock()
@@ -249,6 +271,12 @@ class Console:
     def _on_connect(self, client) -> None:
         client.gui.add_markdown(f"this browser: **{client_name(client.client_id)}**", order=-50)
 
+    def _submit(self, cmd: Command) -> None:
+        """A panel's command to the runtime; the strip follows the axis it works on."""
+        if self.readout is not None:
+            self.readout.follow(followed_axis(cmd, self.panel.values))
+        self.submit(cmd)
+
     # -- the hand-drag spring ------------------------------------------------------------
     async def _on_drag(self, event) -> None:
         """Transform-controls lifecycle (async: runs in order on viser's event loop)."""
@@ -281,6 +309,7 @@ class Console:
             if self._drag_client == client.client_id:
                 self._end_drag()  # its injected wrench ramps to zero
         self.lease.release(client.client_id)
+        self.docking.forget(client.client_id)
 
     def _drag_pull(self, snap: Snapshot) -> None:
         with self._drag_lock:
@@ -324,6 +353,8 @@ class Console:
         self._part("sync", self._sync_part, snap)
         self._part("scene", self._scene_part, snap, new)
         self._part("plots", self._plots_part, snap, new)
+        self._part("docking", self._docking_part, snap)
+        self._part("readout", self._readout_part, snap)
         self._part("drag", self._drag_pull, snap)  # every frame while dragging, even paused
 
     def _part(self, name: str, part: Callable, *args) -> None:
@@ -349,6 +380,7 @@ class Console:
             len(self.server.get_clients()),
             holder=client_name(self.lease.holder) or "",
         )
+        self.live.update(snap)
         self.loop_view.update(self.guard.summary())
 
     def _sync_part(self, snap: Snapshot) -> None:
@@ -360,6 +392,7 @@ class Console:
         if fixed_key != self._fixed_key:  # the fixed face can move with a scenario or reset
             self._fixed_key = fixed_key
             self.scene.set_fixed_face(*self.runtime.fixed_face_pose())
+            self.docking.set_fixed_face(*self.runtime.fixed_face_pose())
         if new:
             with self.server.atomic():
                 self.scene.update(snap)
@@ -369,8 +402,18 @@ class Console:
     def _plots_part(self, snap: Snapshot, new: bool) -> None:
         if new:
             self.plots.sample(snap)
+            self.strip.sample(snap)
         if self._frame % self._every_plot == 0:
             self.plots.refresh()
+            self.strip.refresh()
+
+    def _docking_part(self, snap: Snapshot) -> None:
+        if self._frame % self._every_plot == 0:
+            self.docking.update(snap, self.server.get_clients())  # and the following cameras
+
+    def _readout_part(self, snap: Snapshot) -> None:
+        if self._frame % self._every_sync == 0:
+            self.readout.update(snap)
 
     def _loop(self) -> None:
         next_t = time.perf_counter()
