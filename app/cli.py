@@ -56,9 +56,18 @@ def _cmd_console(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    from app.sessions.cli_options import PresetError, apply_session_options
+    from app.sessions.console_start import session_runtime_factory
+
+    try:
+        options = apply_session_options(args)
+    except PresetError as exc:
+        print(f"refused: {exc}", file=sys.stderr)
+        return 2
     config = _loop_config(args)
     cls = ProcessRuntime if args.isolate else Runtime
-    run_console(args.host, args.port, token, lambda: cls(config, speed=args.speed))
+    factory = session_runtime_factory(lambda: cls(config, speed=args.speed), options)
+    run_console(args.host, args.port, token, factory)
     return 0
 
 
@@ -71,7 +80,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _cmd_experiment(args: argparse.Namespace) -> int:
     from app.experiments import admittance_step, docking, response, tables, tracking
+    from app.sessions.cli_options import PresetError, apply_session_options
 
+    try:
+        apply_session_options(args)
+    except PresetError as exc:
+        print(f"refused: {exc}", file=sys.stderr)
+        return 2
     out = Path(args.out)
     name = args.name
     if name == "admittance-step":
@@ -107,6 +122,27 @@ def _cmd_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_preset(args: argparse.Namespace) -> int:
+    from app.sessions.cli_options import PresetError, read_preset
+    from app.sessions.presets import describe, paper_defaults, save
+
+    try:
+        if args.action == "show":
+            print(describe(read_preset(args.file)))
+        else:  # defaults: write the built-in preset to FILE, to edit
+            import getpass
+            from dataclasses import replace
+
+            from app.sessions.presets import now_utc
+
+            preset = replace(paper_defaults(), saved_by=getpass.getuser(), saved_at=now_utc())
+            print(save(args.file, preset))
+    except PresetError as exc:
+        print(f"refused: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     script = BENCH_DIR / f"{args.name.replace('-', '_')}.py"
     if args.name.startswith("_") or not script.is_file():
@@ -135,6 +171,8 @@ def _add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
+    from app.sessions.cli_options import add_session_options
+
     parser = argparse.ArgumentParser(
         prog="stewart-dock",
         description="Compliant segment docking with a Stewart platform: console and experiments.",
@@ -151,6 +189,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     p.add_argument("--isolate", action="store_true", help="run the loop in its own process")
     p.add_argument("--speed", type=float, default=1.0, help="sim speed x real time")
     _add_run_options(p)
+    add_session_options(p)
     handlers["console"] = _cmd_console
 
     p = sub.add_parser("experiment", help="run one of the paper's experiments headless")
@@ -165,7 +204,13 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     p.add_argument("--alpha-form", default="paper", choices=("paper", "normalised"))
     p.add_argument("--compliance", default="on", choices=("on", "off"))
     p.add_argument("--repetitions", type=int, default=5)
+    add_session_options(p)
     handlers["experiment"] = _cmd_experiment
+
+    p = sub.add_parser("preset", help="show a preset, or write the paper defaults to edit")
+    p.add_argument("action", choices=("show", "defaults"))
+    p.add_argument("file", help="preset TOML file (show: or 'paper defaults')")
+    handlers["preset"] = _cmd_preset
 
     p = sub.add_parser("demo", help="headless docking run with a one-screen summary")
     p.add_argument("--out", default="out/demo")

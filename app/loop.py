@@ -375,6 +375,16 @@ class DockingLoop:
         self._adm_ramp = (self.admittance_params, new, self.tick_count)
         self.admittance_params = new
 
+    def settle_tuning(self) -> None:
+        """Finish a pending admittance ramp at once. Only before the first tick, when nothing has
+        moved: a headless run started from a preset runs on its values from t = 0."""
+        if self.tick_count != 0:
+            raise LoopError("settle_tuning is only allowed before the first tick")
+        if self._adm_ramp is not None:
+            self.admittance.retune(self._adm_ramp[1])
+            self.admittance.reset()  # at rest, no memory yet: the new law from now
+            self._adm_ramp = None
+
     def _ramp_admittance(self) -> None:
         """Move the law's coefficients toward the operator's new ones (app/tuning.py)."""
         if self._adm_ramp is None:

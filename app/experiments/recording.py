@@ -18,6 +18,7 @@ import numpy as np
 
 from app.loop import DockingLoop, TickRecord
 from app.messages import Command
+from app.sessions.session import run_tap
 
 AXES = ("x", "y", "z", "rx", "ry", "rz")
 
@@ -54,6 +55,7 @@ def run_loop(
     progress: bool = True,
 ) -> tuple[list[TickRecord], float]:
     """Run ``loop`` for ``duration`` [s] of sim time; returns (records, wall time [s])."""
+    tap = run_tap(loop, label)  # --preset / --record of the command line (app/sessions)
     loop.submit(Command.make("run"))
     bar = Progress(label, duration) if progress else None
     records: list[TickRecord] = []
@@ -61,12 +63,14 @@ def run_loop(
     t0 = time.perf_counter()
     for _ in range(n_ticks):
         loop.tick()
+        tap.after_tick(loop)
         records.append(loop.record)
         if bar is not None:
             bar.update(loop.t)
         if stop is not None and stop(loop):
             break
     wall = time.perf_counter() - t0
+    tap.close()
     if bar is not None:
         bar.update(duration)
     return records, wall
