@@ -20,6 +20,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -29,6 +30,7 @@ from app.console.panels import ControlPanel, client_name
 from app.console.plots import LivePlots
 from app.console.pool import POOL_WORKERS, warm_pool
 from app.console.scene import ConsoleScene, wxyz_to_matrix
+from app.console.sessions_panel import PresetPanel
 from app.console.specs import DragSpring
 from app.console.status import StatusLine
 from app.heap import HeapKeeper
@@ -88,6 +90,7 @@ class Console:
         plot_hz: float = 10.0,
         sync_hz: float = 5.0,
         drag: DragSpring | None = None,
+        preset_dir: str | Path = "presets",
     ) -> None:
         self.server, self.runtime = server, runtime
         self.drag_spring = drag or DragSpring()
@@ -123,6 +126,14 @@ class Console:
         self.guard.open_uuids = frozenset((take._impl.uuid, self.panel.buttons["estop"]._impl.uuid))
         with tabs.add_tab("Plots"):
             self.plots = LivePlots(gui)
+        with tabs.add_tab("Session"):  # presets and recording (app/console/sessions_panel.py)
+            self.presets = PresetPanel(
+                server,
+                runtime.submit,
+                runtime.latest,
+                steer_refusal=self.steer_refusal,
+                preset_dir=Path(preset_dir),
+            )
         self.scene = ConsoleScene(server, runtime.geometry, runtime.fixed_face_pose())
         self._drag_client: int | None = None
         self._drag_lock = threading.Lock()
@@ -310,6 +321,7 @@ def run_console(
     *,
     environment_map: bool = True,
     stop_event: threading.Event | None = None,
+    **console_kwargs,
 ) -> None:
     """Serve the console on ``host``:``port`` until Ctrl-C (or ``stop_event``); blocking.
 
@@ -322,7 +334,9 @@ def run_console(
     console = None
     try:
         runtime.start()
-        console = build_console(server, runtime, token=token, environment_map=environment_map)
+        console = build_console(
+            server, runtime, token=token, environment_map=environment_map, **console_kwargs
+        )
         bound = server.get_port()
         shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
         print(f"stewart-dock console: {token_url(shown, bound, token)}", flush=True)

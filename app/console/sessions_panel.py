@@ -1,0 +1,182 @@
+"""The console's session controls: presets (save as, load with a diff first) and recording.
+
+Presets live as TOML files in one folder on the console's machine (``preset_dir``); a browser
+picks one by name from a dropdown and never sends a path. Loading is two steps: "Compare"
+shows the fields that differ from the running set (field, running, preset), "Apply" then
+submits the Commands that bring the loop there (app/sessions/presets.py: the same kinds and
+checks as the Tune panel's, ramped in by the loop). "Save as" writes the running set (as the
+newest snapshot reports it) under a name, atomically. Every control needs the control lease,
+as the Tune panel's do; a refused action is reported to its client and changes nothing.
+"""
+
+from __future__ import annotations
+
+import re
+import threading
+from collections.abc import Callable
+from pathlib import Path
+
+from app.console.panels import client_name
+from app.console.specs import PARAM_BY_KEY, params_view
+from app.messages import Command, Snapshot
+from app.sessions import presets as P
+
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9 _.-]{0,63}")
+NO_PREVIEW = "pick a preset and press Compare first"
+
+
+class SessionRefusal(ValueError):
+    """A session action is refused (bad name, bad file, no lease, nothing compared)."""
+
+
+def preset_file_name(name: str) -> str:
+    """The file a preset called ``name`` is saved to (letters, digits, ' _.-'; <= 64)."""
+    if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name.strip()):
+        raise SessionRefusal(
+            f"a preset name is 1-64 letters, digits, spaces, '_', '.', '-', got {name!r}"
+        )
+    return re.sub(r"[ .]+", "_", name.strip()) + ".toml"
+
+
+def diff_markdown(rows: list[tuple[str, object, object]], title: str) -> str:
+    if not rows:
+        return f"**{title}**: same as the running set, nothing to apply"
+    lines = [f"**{title}**: {len(rows)} field(s) differ", "", "| field | running | preset |"]
+    lines.append("|---|---|---|")
+    for key, old, new in rows:
+        spec = PARAM_BY_KEY[key]
+        shown_old = "?" if old is None else P.format_value(spec, old)
+        lines.append(f"| {key} | {shown_old} | {P.format_value(spec, new)} |")
+    return "\n".join(lines)
+
+
+class PresetPanel:
+    """Save as / Compare / Apply of presets in ``preset_dir``.
+
+    Args:
+        server: the viser server.
+        submit: ``runtime.submit``.
+        latest: ``runtime.latest`` (the running set comes from its ``params``).
+        steer_refusal: ``steer_refusal(client_id)``: None when the client may act, else why not.
+        preset_dir: the folder of preset files (created on the first save).
+    """
+
+    def __init__(
+        self,
+        server,
+        submit: Callable[[Command], None],
+        latest: Callable[[], Snapshot],
+        *,
+        steer_refusal: Callable[[int | None], str | None],
+        preset_dir: Path,
+    ) -> None:
+        self.server, self._submit, self._latest = server, submit, latest
+        self._steer_refusal = steer_refusal
+        self.preset_dir = Path(preset_dir)
+        self._lock = threading.Lock()
+        self.preview: P.Preset | None = None
+        self.last_message = ""
+        gui = server.gui
+        with gui.add_folder("Presets"):
+            self.choice = gui.add_dropdown("preset", self.choices())
+            self.compare_button = gui.add_button("Compare with running")
+            self.apply_button = gui.add_button("Apply compared preset", color="green")
+            self.diff_view = gui.add_markdown(NO_PREVIEW)
+            self.name_box = gui.add_text("save as name", "my preset")
+            self.note_box = gui.add_text("note", "")
+            self.save_button = gui.add_button("Save running set as")
+        self._on(self.compare_button, lambda cid: self.compare(self.choice.value, cid))
+        self._on(self.apply_button, self.apply)
+        self._on(
+            self.save_button,
+            lambda cid: self.save_as(self.name_box.value, self.note_box.value, cid),
+        )
+
+    def _on(self, button, action: Callable[[int | None], object]) -> None:
+        async def on_click(event) -> None:  # on viser's event loop, in arrival order
+            try:
+                action(event.client_id)
+            except SessionRefusal as exc:
+                self._tell(event.client_id, "Refused", str(exc), "red")
+
+        button.on_click(on_click)
+
+    def _tell(self, client_id, title: str, text: str, color: str | None = None) -> None:
+        self.last_message = text
+        client = self.server.get_clients().get(client_id) if client_id is not None else None
+        if client is not None:
+            client.add_notification(title, text, color=color, auto_close_seconds=5.0)
+
+    def _check(self, client_id: int | None) -> None:
+        why = self._steer_refusal(client_id)
+        if why is not None:
+            raise SessionRefusal(why)
+
+    # -- the presets on disk -------------------------------------------------------------
+    def choices(self) -> tuple[str, ...]:
+        files = (
+            sorted(p.stem for p in self.preset_dir.glob("*.toml"))
+            if self.preset_dir.is_dir()
+            else []
+        )
+        return (P.PAPER_DEFAULTS_NAME, *files)
+
+    def _refresh(self, select: str | None = None) -> None:
+        self.choice.options = self.choices()
+        if select is not None:
+            self.choice.value = select
+
+    def read(self, choice: str) -> P.Preset:
+        """The preset a dropdown entry names (a file stem in ``preset_dir``)."""
+        if choice == P.PAPER_DEFAULTS_NAME:
+            return P.paper_defaults()
+        if not isinstance(choice, str) or choice not in self.choices():
+            raise SessionRefusal(f"no preset {choice!r} in {self.preset_dir}")
+        try:
+            return P.load(self.preset_dir / f"{choice}.toml")
+        except P.PresetError as exc:
+            raise SessionRefusal(str(exc)) from None
+
+    def running(self) -> dict[str, object]:
+        return params_view(self._latest())
+
+    # -- actions -------------------------------------------------------------------------
+    def compare(self, choice: str, client_id: int | None) -> list:
+        """Show how preset ``choice`` differs from the running set; keep it for Apply."""
+        self._check(client_id)
+        preset = self.read(choice)
+        rows = P.diff(self.running(), preset)
+        with self._lock:
+            self.preview = preset
+        self.diff_view.content = diff_markdown(rows, preset.name)
+        return rows
+
+    def apply(self, client_id: int | None) -> list[Command]:
+        """Submit the Commands that load the compared preset (what differs now)."""
+        self._check(client_id)
+        with self._lock:
+            preset, self.preview = self.preview, None
+        if preset is None:
+            raise SessionRefusal(NO_PREVIEW)
+        sent = P.commands(preset, self.running(), client=client_name(client_id))
+        for command in sent:
+            self._submit(command)
+        self.diff_view.content = f"**{preset.name}** applied ({len(sent)} command(s))"
+        self._tell(client_id, "Preset", f"{preset.name} applied")
+        return sent
+
+    def save_as(self, name: str, note: str, client_id: int | None) -> Path:
+        """Write the running set as preset ``name`` (atomically) into ``preset_dir``."""
+        self._check(client_id)
+        file_name = preset_file_name(name)
+        if not isinstance(note, str) or len(note) > P.MAX_TEXT:
+            raise SessionRefusal(f"a note is text of at most {P.MAX_TEXT} characters")
+        try:
+            preset = P.from_running(self.running(), name.strip(), note, client_name(client_id))
+            self.preset_dir.mkdir(parents=True, exist_ok=True)
+            path = P.save(self.preset_dir / file_name, preset)
+        except (P.PresetError, OSError) as exc:
+            raise SessionRefusal(f"not saved: {exc}") from None
+        self._refresh(select=path.stem)
+        self._tell(client_id, "Preset", f"saved {path}")
+        return path

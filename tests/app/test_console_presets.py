@@ -1,0 +1,101 @@
+"""The console's preset controls on a real viser server and a real runtime (no browser)."""
+
+from __future__ import annotations
+
+import pytest
+
+from app.console.sessions_panel import PresetPanel, SessionRefusal
+from app.console.specs import params_view
+from app.loop import LoopConfig
+from app.runtime import Runtime
+from app.sessions import presets as P
+
+
+@pytest.fixture(scope="module")
+def server():
+    import viser
+
+    srv = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture(scope="module")
+def runtime():
+    return Runtime(LoopConfig(sensor_noise=False), speed=0.0, run=True)
+
+
+@pytest.fixture
+def panel(server, runtime, tmp_path):
+    server.gui.reset()
+    runtime.step_once()
+    sent = []
+
+    def submit(command):
+        sent.append(command)
+        runtime.submit(command)
+
+    p = PresetPanel(
+        server,
+        submit,
+        runtime.latest,
+        steer_refusal=lambda cid: None if cid == 1 else "viser-1 holds control",
+        preset_dir=tmp_path / "presets",
+    )
+    p.sent = sent
+    return p
+
+
+def test_save_compare_apply_brings_the_loop_to_the_edited_preset(panel, runtime):
+    path = panel.save_as("soft z", "found on the bench", client_id=1)
+    assert path.name == "soft_z.toml" and "soft_z" in panel.choice.options
+    saved = P.load(path)
+    assert saved.saved_by == "viser-1" and saved.note == "found on the bench"
+    assert P.diff(params_view(runtime.latest()), saved) == []
+    path.write_text(path.read_text().replace("beta = 1.2", "beta = 1.45"))
+    rows = panel.compare("soft_z", client_id=1)
+    assert [(k, old, new) for k, old, new in rows] == [("admittance.beta", 1.2, 1.45)]
+    assert "admittance.beta" in panel.diff_view.content
+    assert panel.sent == []  # compare changes nothing
+    sent = panel.apply(client_id=1)
+    assert [c.kind for c in sent] == ["admittance"] and dict(sent[0].args)["beta"] == 1.45
+    for _ in range(3):
+        runtime.step_once()
+    assert params_view(runtime.latest())["admittance.beta"] == pytest.approx(1.45)
+    with pytest.raises(SessionRefusal):  # one compare, one apply
+        panel.apply(client_id=1)
+
+
+def test_a_watcher_can_neither_save_nor_load(panel):
+    for action in (
+        lambda: panel.save_as("x", "", client_id=2),
+        lambda: panel.compare(P.PAPER_DEFAULTS_NAME, client_id=2),
+        lambda: panel.apply(client_id=2),
+    ):
+        with pytest.raises(SessionRefusal, match="holds control"):
+            action()
+    assert panel.sent == [] and not panel.preset_dir.exists()
+
+
+def test_a_bad_file_is_refused_at_compare_and_nothing_is_applied(panel):
+    panel.preset_dir.mkdir()
+    text = P.dumps(P.paper_defaults()).replace("eta = 5.0", "eta = -1.0")
+    (panel.preset_dir / "broken.toml").write_text(text)
+    panel._refresh()
+    with pytest.raises(SessionRefusal, match=r"arsmc\.eta.*\(0, 1000\]"):
+        panel.compare("broken", client_id=1)
+    with pytest.raises(SessionRefusal):
+        panel.apply(client_id=1)
+    assert panel.sent == []
+
+
+@pytest.mark.parametrize("name", ["../evil", "", "a/b", "x" * 65, ".hidden"])
+def test_a_name_that_is_not_a_plain_file_name_is_refused(panel, name):
+    with pytest.raises(SessionRefusal, match="preset name"):
+        panel.save_as(name, "", client_id=1)
+    assert not panel.preset_dir.exists()
+
+
+def test_a_preset_outside_the_folder_cannot_be_named(panel):
+    with pytest.raises(SessionRefusal, match="no preset"):
+        panel.compare("../../etc/passwd", client_id=1)
