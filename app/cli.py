@@ -56,12 +56,12 @@ def _cmd_console(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
-    from app.sessions.cli_options import PresetError, apply_session_options
+    from app.sessions.cli_options import PresetError, RecordingError, apply_session_options
     from app.sessions.console_start import session_runtime_factory
 
     try:
         options = apply_session_options(args)
-    except PresetError as exc:
+    except (PresetError, RecordingError) as exc:
         print(f"refused: {exc}", file=sys.stderr)
         return 2
     config = _loop_config(args)
@@ -80,11 +80,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _cmd_experiment(args: argparse.Namespace) -> int:
     from app.experiments import admittance_step, docking, response, tables, tracking
-    from app.sessions.cli_options import PresetError, apply_session_options
+    from app.sessions.cli_options import PresetError, RecordingError, apply_session_options
 
     try:
         apply_session_options(args)
-    except PresetError as exc:
+    except (PresetError, RecordingError) as exc:
         print(f"refused: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out)
@@ -143,6 +143,12 @@ def _cmd_preset(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_recording(args: argparse.Namespace) -> int:
+    from app.sessions.recording_cli import run_recording_command
+
+    return run_recording_command(args)
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     script = BENCH_DIR / f"{args.name.replace('-', '_')}.py"
     if args.name.startswith("_") or not script.is_file():
@@ -172,6 +178,7 @@ def _add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     from app.sessions.cli_options import add_session_options
+    from app.sessions.recording_cli import add_recording_arguments
 
     parser = argparse.ArgumentParser(
         prog="stewart-dock",
@@ -212,6 +219,10 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     p.add_argument("action", choices=("show", "defaults"))
     p.add_argument("file", help="preset TOML file (show: or 'paper defaults')")
     handlers["preset"] = _cmd_preset
+
+    p = sub.add_parser("recording", help="inspect, repair or export an MCAP recording")
+    add_recording_arguments(p)
+    handlers["recording"] = _cmd_recording
 
     p = sub.add_parser("demo", help="headless docking run with a one-screen summary")
     p.add_argument("--out", default="out/demo")

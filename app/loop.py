@@ -44,6 +44,7 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
+from collections.abc import Callable
 from dataclasses import replace
 from functools import partial
 from typing import NamedTuple
@@ -197,6 +198,8 @@ class DockingLoop:
         self.last_command: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._batch_command = None  # (commanded, lengths, rates, phase) of a batched run
         self._commands: deque = deque()
+        # command_tap(loop, command, apply): called instead of apply(command) when set
+        self.command_tap: Callable | None = None
         self._lock = threading.Lock()
         self.run_state = "paused"
         self.faults: list[str] = []
@@ -299,7 +302,10 @@ class DockingLoop:
             self._commands.clear()
         for command in commands:
             try:
-                self.apply(command)
+                if self.command_tap is None:
+                    self.apply(command)
+                else:  # an observer (the session's audit trail) around the same apply
+                    self.command_tap(self, command, self.apply)
             except (ValueError, TypeError) as exc:
                 self.last_refusal = f"{command.kind}: {exc}"
 

@@ -94,3 +94,5 @@ class Snapshot:
     contact_force_max: float = 0.0
     pin_depths: Vec6 = ZERO6
     params: tuple[tuple[str, object], ...] = field(default_factory=tuple)
+    # the loop owner's recording (app/sessions/loop_tap.py): path, duration_s, bytes, dropped
+    recording: tuple[tuple[str, object], ...] = ()

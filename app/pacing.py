@@ -78,6 +78,11 @@ class Pacer:
             self._next += missed * step
         self._next += step
 
+    @property
+    def last_lateness_ms(self) -> float:
+        """How late the last tick started [ms] (0 when free-running)."""
+        return self._lateness[-1] * 1e3 if self._lateness and self.speed else 0.0
+
     def stats(self) -> PacingStats:
         lat = np.asarray(self._lateness) * 1e3 if self._lateness else np.zeros(1)
         rtf = 0.0

@@ -23,6 +23,7 @@ from app.loop import DockingLoop, LoopConfig
 from app.messages import Command, Snapshot
 from app.pacing import Pacer, PacingStats
 from app.quaternions import rotation_wxyz
+from app.sessions.loop_tap import SessionTap
 from app.world import DockingCell
 from robot.geometry import StewartGeometry
 
@@ -59,8 +60,11 @@ def loop_params(loop: DockingLoop) -> tuple[tuple[str, object], ...]:
     return tuple(items.items())
 
 
-def snapshot_of(loop: DockingLoop, stats: PacingStats | None = None) -> Snapshot:
-    """The immutable view of ``loop`` after its last tick."""
+def snapshot_of(
+    loop: DockingLoop, stats: PacingStats | None = None, recording: tuple = ()
+) -> Snapshot:
+    """The immutable view of ``loop`` after its last tick (``recording``: the owner's
+    recording status, app/sessions/loop_tap.py)."""
     p, R = loop.plant.platform_pose()
     w, x, y, z = rotation_wxyz(R)
     r = loop.record
@@ -75,6 +79,7 @@ def snapshot_of(loop: DockingLoop, stats: PacingStats | None = None) -> Snapshot
         platform_quat_wxyz=(float(w), float(x), float(y), float(z)),
         docking_phase=loop.phase.value,
         params=loop_params(loop),
+        recording=recording,
     )
     if stats is not None:
         base.update(
@@ -116,6 +121,8 @@ class Runtime:
         self.loop = DockingLoop(self.config)
         self.speed = speed
         self._pacer = Pacer(self.config.control_dt, speed=speed)
+        self.session = SessionTap()  # recording and the audit trail, beside the loop
+        self.session.attach(self.loop)
         self._latest = snapshot_of(self.loop)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -133,15 +140,20 @@ class Runtime:
     def submit(self, command: Command) -> None:
         if not isinstance(command, Command):
             raise TypeError(f"expected a Command, got {type(command).__name__}")
-        self.loop.submit(command)
+        if self.session.takes(command):  # record start/stop: the owner's, not the loop's
+            self.session.submit(command)
+        else:
+            self.loop.submit(command)
 
     def latest(self) -> Snapshot:
         return self._latest
 
     def step_once(self) -> Snapshot:
         """Run one tick in the caller's thread (tests, headless use without the thread)."""
+        self.session.before_tick(self.loop)
         self.loop.tick()
-        self._latest = snapshot_of(self.loop, self._pacer.stats())
+        self.session.after_tick(self.loop)
+        self._latest = snapshot_of(self.loop, self._pacer.stats(), self.session.status)
         return self._latest
 
     def start(self) -> None:
@@ -160,7 +172,7 @@ class Runtime:
     def cycle(self) -> Snapshot:
         """One paced cycle of the loop thread: wait for the tick's deadline, tell the loop how
         many periods the pacer skipped (its overrun watchdog), tick, publish."""
-        self._latest = paced_tick(self.loop, self._pacer)
+        self._latest = paced_tick(self.loop, self._pacer, self.session)
         return self._latest
 
     def _run(self) -> None:
@@ -170,15 +182,22 @@ class Runtime:
         self._pacer.restart()
         while not self._stop.is_set():
             self.cycle()
+        self.session.close()  # the recording is finished with the loop
 
 
-def paced_tick(loop: DockingLoop, pacer: Pacer) -> Snapshot:
-    """Wait for the next deadline, report skipped periods to the loop, tick, snapshot."""
+def paced_tick(loop: DockingLoop, pacer: Pacer, session: SessionTap | None = None) -> Snapshot:
+    """Wait for the next deadline, report skipped periods to the loop, tick, snapshot
+    (``session``: the owner's recording tap, around the tick)."""
     before = pacer.overruns
     pacer.wait()
     loop.note_overruns(pacer.overruns - before)
+    if session is None:
+        loop.tick()
+        return snapshot_of(loop, pacer.stats())
+    session.before_tick(loop)
     loop.tick()
-    return snapshot_of(loop, pacer.stats())
+    session.after_tick(loop, pacer.last_lateness_ms)
+    return snapshot_of(loop, pacer.stats(), session.status)
 
 
 def _raise_priority() -> str:
@@ -207,10 +226,10 @@ def _child(config: LoopConfig, speed: float, commands, snapshots, stop) -> None:
     while not stop.is_set():
         while True:
             try:
-                rt.loop.submit(commands.get_nowait())
-            except queue.Empty:
+                rt.submit(commands.get_nowait())
+            except (queue.Empty, TypeError):  # TypeError: not a Command, dropped
                 break
-        snap = paced_tick(rt.loop, pacer)
+        snap = paced_tick(rt.loop, pacer, rt.session)
         try:
             snapshots.put_nowait(snap)
         except queue.Full:  # the reader is slow: drop the oldest, keep the newest
@@ -219,6 +238,7 @@ def _child(config: LoopConfig, speed: float, commands, snapshots, stop) -> None:
                 snapshots.put_nowait(snap)
             except (queue.Empty, queue.Full):
                 pass
+    rt.session.close()  # the recording is finished with the loop
 
 
 class ProcessRuntime:

@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 
 from app.sessions.presets import PAPER_DEFAULTS_NAME, Preset, PresetError, load, paper_defaults
+from app.sessions.recorder import RecordingError
 from app.sessions.session import SessionOptions, activate
 
 
@@ -16,6 +17,12 @@ def add_session_options(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="FILE",
         help=f"start from this preset's parameters (TOML; or '{PAPER_DEFAULTS_NAME}')",
+    )
+    parser.add_argument(
+        "--record",
+        default=None,
+        metavar="PATH.mcap",
+        help="record every tick and the audit trail to this new MCAP file",
     )
 
 
@@ -31,6 +38,10 @@ def apply_session_options(args: argparse.Namespace) -> SessionOptions:
     make them the active ones for the headless runs that follow."""
     preset = read_preset(args.preset) if getattr(args, "preset", None) else None
     record = getattr(args, "record", None)
+    if record:
+        from app.sessions.recorder import check_path
+
+        check_path(record)  # RecordingError (a PresetError's sibling) before anything runs
     options = SessionOptions(
         preset=preset,
         preset_source=args.preset or "",
@@ -40,4 +51,10 @@ def apply_session_options(args: argparse.Namespace) -> SessionOptions:
     return options
 
 
-__all__ = ["PresetError", "add_session_options", "apply_session_options", "read_preset"]
+__all__ = [
+    "PresetError",
+    "RecordingError",
+    "add_session_options",
+    "apply_session_options",
+    "read_preset",
+]

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from app.messages import Command
+from app.sessions.loop_tap import RECORD_START
 from app.sessions.presets import commands
 from app.sessions.session import SessionOptions
 
@@ -14,6 +16,10 @@ def session_runtime_factory(factory: Callable, options: SessionOptions) -> Calla
 
     def make():
         runtime = factory()
+        if options.record is not None:  # first: the preset's commands go in the audit trail
+            runtime.submit(
+                Command.make(RECORD_START, client="cli --record", path=str(options.record))
+            )
         if options.preset is not None:
             for command in commands(options.preset, client="cli --preset"):
                 runtime.submit(command)

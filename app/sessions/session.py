@@ -57,30 +57,44 @@ def apply_preset_at_start(loop, preset: Preset, skip: tuple[str, ...] = EXPERIME
 
     running = params_view(snapshot_of(loop))
     for command in commands(preset, running, client="cli --preset", skip=skip):
-        loop.apply(command)  # raises ValueError: refused, as in the console
+        if loop.command_tap is None:  # raises ValueError: refused, as in the console
+            loop.apply(command)
+        else:  # through the audit trail of a recording
+            loop.command_tap(loop, command, loop.apply)
     loop.settle_tuning()
+
+
+_runs_recorded = [0]  # runs recorded in this process (an experiment may run several)
+
+
+def run_record_path(base: Path, index: int) -> Path:
+    """The file of the ``index``-th run (0: ``base`` itself, then ``<stem>-2.mcap``, ...)."""
+    return base if index == 0 else base.with_name(f"{base.stem}-{index + 1}{base.suffix}")
 
 
 class RunTap:
     """Per-run hook of a headless loop owner: ``after_tick(loop)`` each tick, ``close()``."""
 
     def __init__(self, loop, label: str, options: SessionOptions) -> None:
-        self.recorder = None
+        from app.sessions.loop_tap import SessionTap
+
+        self.session = None
+        if options.record is not None:  # first, so the preset's commands are in the trail
+            self.session = SessionTap(label=label)
+            path = run_record_path(options.record, _runs_recorded[0])
+            _runs_recorded[0] += 1
+            self.session.start(loop, path, "cli --record", {"preset": options.preset_source})
         if options.preset is not None:
             apply_preset_at_start(loop, options.preset)
-        if options.record is not None:
-            from app.sessions.recorder import open_run_recording
-
-            self.recorder = open_run_recording(loop, options.record, label, options)
 
     def after_tick(self, loop) -> None:
-        if self.recorder is not None:
-            self.recorder.after_tick(loop)
+        if self.session is not None:
+            self.session.after_tick(loop)
 
     def close(self) -> None:
-        if self.recorder is not None:
-            self.recorder.close()
-            self.recorder = None
+        if self.session is not None:
+            self.session.close()
+            self.session = None
 
 
 def run_tap(loop, label: str = "run") -> RunTap:
