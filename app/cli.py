@@ -67,7 +67,14 @@ def _cmd_console(args: argparse.Namespace) -> int:
     config = _loop_config(args)
     cls = ProcessRuntime if args.isolate else Runtime
     factory = session_runtime_factory(lambda: cls(config, speed=args.speed), options)
-    run_console(args.host, args.port, token, factory, preset_dir=args.preset_dir)
+    run_console(
+        args.host,
+        args.port,
+        token,
+        factory,
+        preset_dir=args.preset_dir,
+        record_dir=args.record_dir,
+    )
     return 0
 
 
@@ -198,6 +205,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     _add_run_options(p)
     add_session_options(p)
     p.add_argument("--preset-dir", default="presets", help="folder of the console's presets")
+    p.add_argument("--record-dir", default="recordings", help="folder of Record in the console")
     handlers["console"] = _cmd_console
 
     p = sub.add_parser("experiment", help="run one of the paper's experiments headless")

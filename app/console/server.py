@@ -30,7 +30,7 @@ from app.console.panels import ControlPanel, client_name
 from app.console.plots import LivePlots
 from app.console.pool import POOL_WORKERS, warm_pool
 from app.console.scene import ConsoleScene, wxyz_to_matrix
-from app.console.sessions_panel import PresetPanel
+from app.console.sessions_panel import PresetPanel, RecordPanel
 from app.console.specs import DragSpring
 from app.console.status import StatusLine
 from app.heap import HeapKeeper
@@ -91,6 +91,7 @@ class Console:
         sync_hz: float = 5.0,
         drag: DragSpring | None = None,
         preset_dir: str | Path = "presets",
+        record_dir: str | Path = "recordings",
     ) -> None:
         self.server, self.runtime = server, runtime
         self.drag_spring = drag or DragSpring()
@@ -133,6 +134,9 @@ class Console:
                 runtime.latest,
                 steer_refusal=self.steer_refusal,
                 preset_dir=Path(preset_dir),
+            )
+            self.recording = RecordPanel(
+                server, runtime.submit, steer_refusal=self.steer_refusal, record_dir=record_dir
             )
         self.scene = ConsoleScene(server, runtime.geometry, runtime.fixed_face_pose())
         self._drag_client: int | None = None
@@ -248,6 +252,7 @@ class Console:
             self.scene.flush_paths()
         if self._frame % self._every_sync == 0:
             self.panel.sync_soon(snap)  # on viser's event loop (app/console/panels.py)
+            self.recording.show(snap)
             self.status.update(
                 snap,
                 self.panel.last_refusal,

@@ -1,4 +1,5 @@
-"""The console's session controls: presets (save as, load with a diff first) and recording.
+"""The console's session controls: presets (save as, load with a diff first) and recording
+(Record / Stop into a folder on the loop's machine, showing file, duration and size).
 
 Presets live as TOML files in one folder on the console's machine (``preset_dir``); a browser
 picks one by name from a dropdown and never sends a path. Loading is two steps: "Compare"
@@ -18,8 +19,10 @@ from pathlib import Path
 
 from app.console.panels import client_name
 from app.console.specs import PARAM_BY_KEY, params_view
+from app.console.status import recording_text
 from app.messages import Command, Snapshot
 from app.sessions import presets as P
+from app.sessions.loop_tap import RECORD_START, RECORD_STOP
 
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9 _.-]{0,63}")
 NO_PREVIEW = "pick a preset and press Compare first"
@@ -180,3 +183,86 @@ class PresetPanel:
         self._refresh(select=path.stem)
         self._tell(client_id, "Preset", f"saved {path}")
         return path
+
+
+def recording_file_name(name: str) -> str:
+    """The file a recording called ``name`` goes to (a plain name; ``.mcap`` added)."""
+    if isinstance(name, str) and name.strip().endswith(".mcap"):
+        name = name.strip()[: -len(".mcap")]
+    return preset_file_name(name).replace(".toml", ".mcap")
+
+
+class RecordPanel:
+    """Record / Stop: the loop owner records (app/sessions/loop_tap.py); this panel only sends
+    the commands and shows the status the snapshots report.
+
+    Args:
+        server: the viser server.
+        submit: ``runtime.submit``.
+        steer_refusal: as for :class:`PresetPanel`.
+        record_dir: the folder recordings go to (created when the first one starts).
+    """
+
+    def __init__(
+        self,
+        server,
+        submit: Callable[[Command], None],
+        *,
+        steer_refusal: Callable[[int | None], str | None],
+        record_dir: Path,
+    ) -> None:
+        self.server, self._submit = server, submit
+        self._steer_refusal = steer_refusal
+        self.record_dir = Path(record_dir).resolve()
+        gui = server.gui
+        with gui.add_folder("Recording"):
+            self.name_box = gui.add_text("file name", "session")
+            self.record_button = gui.add_button("Record", color="red")
+            self.stop_button = gui.add_button("Stop recording")
+            self.view = gui.add_markdown("recording: off")
+        for button, action in (
+            (self.record_button, lambda cid: self.record(self.name_box.value, cid)),
+            (self.stop_button, self.stop),
+        ):
+            self._on(button, action)
+
+    def _on(self, button, action) -> None:
+        async def on_click(event) -> None:
+            try:
+                action(event.client_id)
+            except SessionRefusal as exc:
+                client = self.server.get_clients().get(event.client_id)
+                if client is not None:
+                    client.add_notification("Refused", str(exc), color="red")
+
+        button.on_click(on_click)
+
+    def _check(self, client_id) -> None:
+        why = self._steer_refusal(client_id)
+        if why is not None:
+            raise SessionRefusal(why)
+
+    def record(self, name: str, client_id: int | None) -> Command:
+        """Ask the loop owner to record into ``record_dir/<name>.mcap`` (a new file)."""
+        self._check(client_id)
+        path = self.record_dir / recording_file_name(name)
+        if path.exists():
+            raise SessionRefusal(f"{path.name} exists: choose another name")
+        try:
+            self.record_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SessionRefusal(f"cannot create {self.record_dir}: {exc}") from None
+        command = Command.make(RECORD_START, client=client_name(client_id), path=str(path))
+        self._submit(command)
+        return command
+
+    def stop(self, client_id: int | None) -> Command:
+        self._check(client_id)
+        command = Command.make(RECORD_STOP, client=client_name(client_id))
+        self._submit(command)
+        return command
+
+    def show(self, snap: Snapshot) -> None:
+        text = recording_text(snap.recording)
+        if self.view.content != text:
+            self.view.content = text

@@ -16,6 +16,19 @@ def _num(x: float, fmt: str) -> str:
     return format(x, fmt) if isinstance(x, int | float) and math.isfinite(x) else "-"
 
 
+def recording_text(status) -> str:
+    """One line for a snapshot's ``recording`` status (app/sessions/loop_tap.py)."""
+    rec = dict(status)
+    if not rec:
+        return "recording: off"
+    state = "stopped" if rec.get("closed") else "**REC**"
+    size = rec.get("bytes", 0) / 1e6
+    text = f"{state} {rec.get('path', '?')} | {rec.get('duration_s', 0.0):.1f} s | {size:.2f} MB"
+    if rec.get("dropped"):
+        text += f" | **{rec['dropped']} dropped**"
+    return text
+
+
 def status_markdown(
     snap, console_refusal: str = "", clients: int | None = None, holder: str | None = None
 ) -> str:
@@ -28,6 +41,8 @@ def status_markdown(
         f"{_num(snap.lateness_p99_ms, '.1f')} ms | overruns {snap.overruns}",
         "faults: " + (", ".join(snap.faults) if snap.faults else "none"),
     ]
+    if snap.recording:
+        lines.append(recording_text(snap.recording))
     if snap.last_refusal:
         lines.append(f"runtime refused: {snap.last_refusal}")
     if console_refusal:

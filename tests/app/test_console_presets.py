@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from app.console.sessions_panel import PresetPanel, SessionRefusal
@@ -99,3 +101,47 @@ def test_a_name_that_is_not_a_plain_file_name_is_refused(panel, name):
 def test_a_preset_outside_the_folder_cannot_be_named(panel):
     with pytest.raises(SessionRefusal, match="no preset"):
         panel.compare("../../etc/passwd", client_id=1)
+
+
+@pytest.fixture
+def record_panel(server, runtime, tmp_path):
+    from app.console.sessions_panel import RecordPanel
+
+    server.gui.reset()
+    return RecordPanel(
+        server,
+        runtime.submit,
+        steer_refusal=lambda cid: None if cid == 1 else "viser-1 holds control",
+        record_dir=tmp_path / "rec",
+    )
+
+
+def test_record_and_stop_from_the_console_show_file_duration_and_size(record_panel, runtime):
+    from app.sessions.reading import info
+
+    record_panel.record("bench run", client_id=1)
+    for _ in range(100):
+        runtime.step_once()
+    time.sleep(0.3)  # past the writer's flush
+    for _ in range(20):
+        runtime.step_once()
+    record_panel.show(runtime.latest())
+    path = record_panel.record_dir / "bench_run.mcap"
+    assert "**REC**" in record_panel.view.content and str(path) in record_panel.view.content
+    assert " MB" in record_panel.view.content and " s |" in record_panel.view.content
+    record_panel.stop(client_id=1)
+    runtime.step_once()
+    record_panel.show(runtime.latest())
+    assert record_panel.view.content.startswith("stopped")
+    assert info(path)["finished"] and info(path)["duration_s"] == pytest.approx(119 * 0.005)
+    with pytest.raises(SessionRefusal, match="exists"):
+        record_panel.record("bench run", client_id=1)
+
+
+@pytest.mark.parametrize("name", ["../x", "/etc/x", ""])
+def test_a_recording_name_is_a_plain_file_name_and_a_watcher_cannot_record(record_panel, name):
+    with pytest.raises(SessionRefusal):
+        record_panel.record(name, client_id=1)
+    with pytest.raises(SessionRefusal, match="holds control"):
+        record_panel.record("ok", client_id=2)
+    assert not record_panel.record_dir.exists()
