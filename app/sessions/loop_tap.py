@@ -62,6 +62,9 @@ def loop_metadata(loop, label: str, extra: dict | None = None) -> dict[str, dict
         "config": json.dumps(_jsonable(cfg)),
         "start_tick": str(loop.tick_count),
         "start_t_s": repr(loop.t),
+        # the poses the experiments' figures measure from [m, rad]
+        "start_face_pose": json.dumps(_jsonable(loop.scenario.start_face_pose)),
+        "home_face_pose": json.dumps(_jsonable(loop.cell.home_face_pose)),
     }
     run.update({k: str(v) for k, v in (extra or {}).items()})
     params = {k: json.dumps(_jsonable(v)) for k, v in loop_params(loop)}
