@@ -67,6 +67,12 @@ def _cmd_console(args: argparse.Namespace) -> int:
     config = _loop_config(args)
     cls = ProcessRuntime if args.isolate else Runtime
     factory = session_runtime_factory(lambda: cls(config, speed=args.speed), options)
+    if args.replay or args.compare:
+        from app.sessions.replay_start import replay_factory
+
+        factory = replay_factory(args.replay, args.compare)
+        if factory is None:
+            return 2
     run_console(
         args.host,
         args.port,
@@ -206,6 +212,10 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     add_session_options(p)
     p.add_argument("--preset-dir", default="presets", help="folder of the console's presets")
     p.add_argument("--record-dir", default="recordings", help="folder of Record in the console")
+    p.add_argument("--replay", default=None, metavar="PATH.mcap", help="play a recording")
+    p.add_argument(
+        "--compare", default=None, metavar="PATH.mcap", help="with --replay: overlay this one"
+    )
     handlers["console"] = _cmd_console
 
     p = sub.add_parser("experiment", help="run one of the paper's experiments headless")

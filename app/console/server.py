@@ -35,6 +35,7 @@ from app.console.specs import DragSpring
 from app.console.status import StatusLine
 from app.heap import HeapKeeper
 from app.messages import Command, Snapshot
+from app.sessions.replay import ReplayRuntime
 from robot.geometry import StewartGeometry
 from robot.kinematics import pose_to_matrix
 
@@ -148,6 +149,11 @@ class Console:
         # next upkeep; counted for every connection, also one that never became a full client
         self.heap = HeapKeeper()
         server._websock_server.on_client_disconnect(self.heap.note_disconnect)
+        self.replay = None  # the replay controls when the runtime plays a recording
+        if isinstance(runtime, ReplayRuntime):
+            from app.console.replay_panel import ReplayPanel
+
+            self.replay = ReplayPanel(self, runtime)
         self._frame = 0
         self._last_snapshot: Snapshot | None = None
         self._fixed_key = None
@@ -253,6 +259,8 @@ class Console:
         if self._frame % self._every_sync == 0:
             self.panel.sync_soon(snap)  # on viser's event loop (app/console/panels.py)
             self.recording.show(snap)
+            if self.replay is not None:
+                self.replay.sync()
             self.status.update(
                 snap,
                 self.panel.last_refusal,

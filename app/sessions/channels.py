@@ -21,7 +21,7 @@ TICK_SCHEMA_NAME = "stewart_dock.Tick"
 EVENT_SCHEMA_NAME = "stewart_dock.Event"
 PROFILE = "stewart-dock"
 
-_POSE = "[x, y, z [m], rx, ry, rz [rad]] (rotation vector)"
+_POSE = "[x, y, z [m], rx, ry, rz [rad]] (R = Rz Ry Rx)"
 _WRENCH = "[Fx, Fy, Fz [N], Tx, Ty, Tz [N*m]]"
 _AXES6 = ("x", "y", "z", "rx", "ry", "rz")
 _LEGS6 = tuple(f"leg{i}" for i in range(1, 7))
