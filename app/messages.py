@@ -42,6 +42,7 @@ class Command:
     kind: str
     args: tuple[tuple[str, object], ...] = ()
     client: str | None = None
+    holder: str | None = None  # who held the console's control lease when it was sent
 
     def get(self, name: str, default=None):
         for key, value in self.args:

@@ -20,6 +20,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -118,7 +119,7 @@ class Console:
         tabs = gui.add_tab_group()
         self.panel = ControlPanel(
             server,
-            runtime.submit,
+            self.submit,
             authorised=self.gate.authorised,
             steer_refusal=self.steer_refusal,
             tabs=tabs,
@@ -131,13 +132,13 @@ class Console:
         with tabs.add_tab("Session"):  # presets and recording (app/console/sessions_panel.py)
             self.presets = PresetPanel(
                 server,
-                runtime.submit,
+                self.submit,
                 runtime.latest,
                 steer_refusal=self.steer_refusal,
                 preset_dir=Path(preset_dir),
             )
             self.recording = RecordPanel(
-                server, runtime.submit, steer_refusal=self.steer_refusal, record_dir=record_dir
+                server, self.submit, steer_refusal=self.steer_refusal, record_dir=record_dir
             )
         self.scene = ConsoleScene(server, runtime.geometry, runtime.fixed_face_pose())
         self._drag_client: int | None = None
@@ -162,6 +163,12 @@ class Console:
         self.frame_errors = 0
 
     # -- access and the control lease ---------------------------------------------------
+    def submit(self, command: Command) -> None:
+        """``runtime.submit`` with who held the control lease when it was sent (the audit
+        trail of a recording, app/sessions/loop_tap.py)."""
+        holder = client_name(self.lease.holder)
+        self.runtime.submit(replace(command, holder=holder) if holder else command)
+
     def steer_refusal(self, client_id: int | None) -> str | None:
         """Why ``client_id`` may not steer now (None: it may; a free lease is taken)."""
         if client_id is None or not self.gate.authorised(client_id):
@@ -210,9 +217,7 @@ class Console:
         cid = self._drag_client
         self._drag_client = None
         self.scene.dragging = False
-        self.runtime.submit(
-            Command.make("drag", client=client_name(cid), wrench=(0.0,) * 6, active=False)
-        )
+        self.submit(Command.make("drag", client=client_name(cid), wrench=(0.0,) * 6, active=False))
 
     def _on_disconnect(self, client) -> None:
         with self._drag_lock:
@@ -233,9 +238,7 @@ class Console:
             wrench = self.drag_spring.pull(
                 handle.position, wxyz_to_matrix(handle.wxyz), p_face, R_face
             )
-        self.runtime.submit(
-            Command.make("drag", client=client_name(cid), wrench=wrench, active=True)
-        )
+        self.submit(Command.make("drag", client=client_name(cid), wrench=wrench, active=True))
 
     # -- frames --------------------------------------------------------------------------
     def update(self, snap: Snapshot | None = None) -> None:

@@ -145,3 +145,32 @@ def test_a_recording_name_is_a_plain_file_name_and_a_watcher_cannot_record(recor
     with pytest.raises(SessionRefusal, match="holds control"):
         record_panel.record("ok", client_id=2)
     assert not record_panel.record_dir.exists()
+
+
+def test_the_audit_trail_names_the_sender_and_the_lease_holder(server, runtime, tmp_path):
+    from app.console.server import build_console
+    from app.messages import Command
+    from app.sessions import channels as C
+    from app.sessions.loop_tap import RECORD_START, RECORD_STOP
+    from app.sessions.reading import read_linear
+
+    server.gui.reset()
+    console = build_console(
+        server,
+        runtime,
+        environment_map=False,
+        start=False,
+        preset_dir=tmp_path,
+        record_dir=tmp_path,
+    )
+    path = tmp_path / "audit.mcap"
+    runtime.submit(Command.make(RECORD_START, path=str(path)))
+    runtime.step_once()
+    console.lease.take(5)
+    console.submit(Command.make("admittance", client="viser-7", beta=1.4))
+    runtime.step_once()
+    runtime.submit(Command.make(RECORD_STOP))
+    runtime.step_once()
+    events = read_linear(path).payloads(C.EVENT_TOPIC)
+    sent = next(e for e in events if e.get("command") == "admittance")
+    assert (sent["client"], sent["lease_holder"], sent["accepted"]) == ("viser-7", "viser-5", True)
