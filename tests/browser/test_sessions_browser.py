@@ -108,7 +108,9 @@ def test_save_a_preset_and_compare_it_from_the_browser(live_app, browser):
     page = open_console(browser, url)
     try:
         click_tab(page, "Session")
-        name = page.locator(f'[id="{control_id(page, "save as name")}"]')
+        # a text input carries mantine's own id: find it in the row of its label
+        label = page.locator(f'label[for="{control_id(page, "save as name")}"]')
+        name = label.locator("xpath=../../..").locator("input").first
         name.fill("from browser")
         name.press("Enter")
         wait_until(lambda: console.presets.name_box.value == "from browser", 10)
