@@ -56,11 +56,11 @@ def _cmd_console(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
-    from app.sessions.cli_options import PresetError, RecordingError, apply_session_options
+    from app.sessions.cli_options import PresetError, RecordingError, read_session_options
     from app.sessions.console_start import session_runtime_factory
 
     try:
-        options = apply_session_options(args)
+        options = read_session_options(args)
     except (PresetError, RecordingError) as exc:
         print(f"refused: {exc}", file=sys.stderr)
         return 2
@@ -93,15 +93,15 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _cmd_experiment(args: argparse.Namespace) -> int:
     from app.experiments import admittance_step, docking, response, tables, tracking
-    from app.sessions.cli_options import PresetError, RecordingError, apply_session_options
 
-    try:
-        apply_session_options(args)
-    except (PresetError, RecordingError) as exc:
-        print(f"refused: {exc}", file=sys.stderr)
-        return 2
     out = Path(args.out)
     name = args.name
+    if name == "admittance-step" and args.record:
+        print(
+            "refused: --record records the loop; admittance-step runs the law alone",
+            file=sys.stderr,
+        )
+        return 2
     if name == "admittance-step":
         summary = admittance_step.run(
             axis=args.axis,
@@ -190,7 +190,7 @@ def _add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
-    from app.sessions.cli_options import add_session_options
+    from app.sessions.cli_options import add_session_options, with_session_options
     from app.sessions.recording_cli import add_recording_arguments
 
     parser = argparse.ArgumentParser(
@@ -231,7 +231,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     p.add_argument("--compliance", default="on", choices=("on", "off"))
     p.add_argument("--repetitions", type=int, default=5)
     add_session_options(p)
-    handlers["experiment"] = _cmd_experiment
+    handlers["experiment"] = with_session_options(_cmd_experiment)  # --preset, --record
 
     p = sub.add_parser("preset", help="show a preset, or write the paper defaults to edit")
     p.add_argument("action", choices=("show", "defaults"))

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.sessions.session import session_admittance
 from control.admittance import AXES, AdmittanceController, AdmittanceParams
 from control.errors import ParameterError
 from control.step_metrics import step_metrics
@@ -63,6 +64,7 @@ def run(
     if not (math.isfinite(h) and h > 0 and math.isfinite(duration) and duration >= 2 * h):
         raise ParameterError(f"need h > 0 and duration >= 2 h, got {h}, {duration}")
     params = AdmittanceParams.paper_defaults(order=order, damping=damping, alpha_form=alpha_form)
+    params = session_admittance(params)  # --preset's gains (app/sessions/session.py)
     if params.K_Pc[i_axis] <= 0:
         raise ParameterError("the step experiment needs K_P > 0 on the axis")
     n = round(duration / h)

@@ -4,6 +4,8 @@ helper so the command line has one place that knows them."""
 from __future__ import annotations
 
 import argparse
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from app.sessions.presets import PAPER_DEFAULTS_NAME, Preset, PresetError, load, paper_defaults
@@ -33,9 +35,8 @@ def read_preset(source: str) -> Preset:
     return load(Path(source))
 
 
-def apply_session_options(args: argparse.Namespace) -> SessionOptions:
-    """Read and check the options (PresetError on a bad preset, before anything starts) and
-    make them the active ones for the headless runs that follow."""
+def read_session_options(args: argparse.Namespace) -> SessionOptions:
+    """Read and check the options: PresetError or RecordingError before anything starts."""
     preset = read_preset(args.preset) if getattr(args, "preset", None) else None
     record = getattr(args, "record", None)
     if record:
@@ -47,8 +48,32 @@ def apply_session_options(args: argparse.Namespace) -> SessionOptions:
         preset_source=args.preset or "",
         record=Path(record) if record else None,
     )
+    return options
+
+
+def apply_session_options(args: argparse.Namespace) -> SessionOptions:
+    """:func:`read_session_options`, made the active ones for the headless runs that follow."""
+    options = read_session_options(args)
     activate(options)
     return options
+
+
+def with_session_options(handler: Callable[[argparse.Namespace], int]) -> Callable:
+    """``handler`` run under the command line's session options (refused with exit code 2
+    on a bad preset or recording path, before it starts); the options end with it."""
+
+    def run(args: argparse.Namespace) -> int:
+        try:
+            apply_session_options(args)
+        except (PresetError, RecordingError) as exc:
+            print(f"refused: {exc}", file=sys.stderr)
+            return 2
+        try:
+            return handler(args)
+        finally:
+            activate(SessionOptions())
+
+    return run
 
 
 __all__ = [
@@ -57,4 +82,6 @@ __all__ = [
     "add_session_options",
     "apply_session_options",
     "read_preset",
+    "read_session_options",
+    "with_session_options",
 ]

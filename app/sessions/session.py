@@ -49,6 +49,26 @@ def active() -> SessionOptions:
     return _active
 
 
+# the admittance-step experiment decides these itself (its --order, --damping, --alpha-form)
+STEP_KEEPS = ("order", "damping", "alpha_form", "mask")
+
+
+def session_admittance(params):
+    """``params`` (AdmittanceParams) with the active preset's admittance gains, for a run of
+    the admittance law alone (no loop to tap): M_D, K_Dc, K_Pc, beta, gamma, force scale."""
+    from app.tuning import merged_admittance
+
+    preset = _active.preset
+    if preset is None:
+        return params
+    gains = {
+        key.split(".", 1)[1]: value
+        for key, value in preset.values
+        if key.startswith("admittance.") and key.split(".", 1)[1] not in STEP_KEEPS
+    }
+    return merged_admittance(params, gains)
+
+
 def apply_preset_at_start(loop, preset: Preset, skip: tuple[str, ...] = EXPERIMENT_KEEPS) -> None:
     """Apply ``preset`` to a loop that has not ticked yet, through the loop's own command
     validation, and start on its values (no ramp: nothing has moved)."""

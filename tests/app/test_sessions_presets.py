@@ -139,3 +139,16 @@ def test_an_experiment_refuses_a_bad_preset_before_it_runs(tmp_path, capsys):
     assert main(["experiment", "docking", "--out", str(out), "--preset", str(bad)]) == 2
     assert "refused" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_the_admittance_step_takes_the_preset_gains(tmp_path):
+    import json
+
+    text = P.dumps(P.paper_defaults()).replace("K_Pc = [8.0, 8.0, 8.0,", "K_Pc = [4.0, 4.0, 4.0,")
+    (tmp_path / "soft.toml").write_text(text)
+    argv = ["experiment", "admittance-step", "--out", str(tmp_path / "o"), "--duration", "0.1"]
+    assert main([*argv, "--preset", str(tmp_path / "soft.toml")]) == 0
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["final_value"] == pytest.approx(20.0 / 4.0e3)  # 20 N on 4 N/mm [m]
+    assert main([*argv, "--record", str(tmp_path / "x.mcap")]) == 2
+    assert not (tmp_path / "x.mcap").exists()
