@@ -168,6 +168,7 @@ class Runtime:
         if self._thread is not None:
             self._thread.join(timeout)
             self._thread = None
+        self.session.close()  # a recording ends finished, also one never started as a thread
 
     def cycle(self) -> Snapshot:
         """One paced cycle of the loop thread: wait for the tick's deadline, tell the loop how
