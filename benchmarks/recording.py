@@ -2,7 +2,8 @@
 per simulated minute, writer CPU, time to open a long recording and scrub to an instant, and
 what a kill -9 loses.
 
-Run: ``stewart-dock bench recording [--minutes 10] [--kills 20] [--no-kill]``
+Run: ``stewart-dock bench recording [--minutes 10] [--kills 20] [--no-kill]`` (``--minutes 0``:
+the kills only)
 
 1. A ``hold`` loop with a +-20 N step every 2 s, recorded for ``--minutes`` of sim time by the
    session tap exactly as the runtime does (before_tick / tick / after_tick in one thread).
@@ -13,8 +14,9 @@ Run: ``stewart-dock bench recording [--minutes 10] [--kills 20] [--no-kill]``
    index to one tick, decoded): median and max over 20 random instants, each a fresh open;
    also a linear read of the whole file (what an unfinished one needs) and a repair.
 4. ``--kills`` times: the loop with its recorder in the isolated child (ProcessRuntime, paced at
-   real time) killed with SIGKILL 1.5-3 s into a recording. Loss = the newest tick the parent
-   saw before the kill minus the last tick in the file (a gap anywhere counts as a failure).
+   real time) killed with SIGKILL 1.5-3 s into a recording. Loss by the wall clock = kill time
+   minus the publish time of the last tick in the file (an upper bound); by ticks = the newest
+   tick the parent saw minus the last in the file (a lower bound). A gap anywhere fails.
 """
 
 from __future__ import annotations
@@ -105,37 +107,63 @@ def scrub(path: Path, instants: int = 20) -> tuple[float, float]:
     return float(np.median(times)), float(max(times))
 
 
-def kills(count: int) -> list[float]:
-    """Loss [s] of each SIGKILL of a recording ProcessRuntime child."""
-    losses = []
+def _started(path: Path) -> ProcessRuntime | None:
+    """A recording ProcessRuntime child, or None when the loaded machine did not start one
+    within the runtime's 30 s (counted apart, not as a kill)."""
+    rt = ProcessRuntime(LoopConfig(scenario="hold"), speed=1.0, run=True)
+    try:
+        rt.start()
+    except RuntimeError:
+        rt.stop()
+        return None
+    rt.submit(Command.make(RECORD_START, path=str(path)))
+    return rt
+
+
+def kills(count: int) -> tuple[list[float], list[float], int]:
+    """Per SIGKILL of a recording ProcessRuntime child: loss by the wall clock [s] (kill time
+    minus the publish time of the last tick in the file: an upper bound, it also counts a stall
+    of the loaded child) and by ticks [s] (the newest tick the parent saw minus the last in the
+    file: a lower bound); and how many children did not start."""
+    wall_losses, tick_losses, failed = [], [], 0
     rng = random.Random(1)
     with tempfile.TemporaryDirectory() as tmp:
-        for k in range(count):
-            path = Path(tmp) / f"kill{k}.mcap"
-            rt = ProcessRuntime(LoopConfig(scenario="hold"), speed=1.0, run=True)
+        while len(wall_losses) < count:
+            path = Path(tmp) / f"kill{len(wall_losses)}-{failed}.mcap"
+            rt = _started(path)
+            if rt is None:
+                failed += 1
+                if failed > count:
+                    raise RuntimeError("the loop process keeps failing to start")
+                continue
             try:
-                rt.start()
-                rt.submit(Command.make(RECORD_START, path=str(path)))
                 deadline = time.monotonic() + 60.0
                 while not rt.latest().recording and time.monotonic() < deadline:
                     time.sleep(0.01)
                 time.sleep(rng.uniform(1.5, 3.0))
                 seen = rt.latest().tick
+                kill_ns = time.time_ns()
                 os.kill(rt._proc.pid, signal.SIGKILL)
                 rt._proc.join(10.0)
             finally:
                 rt.stop()
-            ticks = [m["tick"] for m in read_linear(path).payloads(C.TICK_TOPIC)]
+            read = read_linear(path)
+            ticks = [m["tick"] for m in read.payloads(C.TICK_TOPIC)]
             if ticks != list(range(ticks[0], ticks[-1] + 1)):
-                raise RuntimeError(f"kill {k}: a gap in the recorded ticks")
-            losses.append((seen - ticks[-1]) * DT)
+                raise RuntimeError(f"kill {len(wall_losses)}: a gap in the recorded ticks")
+            last_publish = max(p for topic, _, p, _ in read.messages if topic == C.TICK_TOPIC)
+            wall_losses.append((kill_ns - last_publish) * 1e-9)
+            tick_losses.append((seen - ticks[-1]) * DT)
             print(
-                f"    kill {k + 1:2d}: {len(ticks)} ticks kept, lost {losses[-1]:.3f} s", flush=True
+                f"    kill {len(wall_losses):2d}: {len(ticks)} ticks kept, lost "
+                f"{wall_losses[-1]:.3f} s by the wall clock, {tick_losses[-1]:+.3f} s by the "
+                "ticks seen",
+                flush=True,
             )
-    return losses
+    return wall_losses, tick_losses, failed
 
 
-def main(minutes: float, n_kills: int) -> None:
+def figures(minutes: float) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "long.mcap"
         print(f"recording {minutes:g} min of sim time (hold, +-20 N steps) ...", flush=True)
@@ -173,13 +201,19 @@ def main(minutes: float, n_kills: int) -> None:
             f"  linear read of all {n} messages (an unfinished file): {t_lin:.2f} s; "
             f"repair {t_rep:.2f} s"
         )
+
+
+def main(minutes: float, n_kills: int) -> None:
+    if minutes > 0:
+        figures(minutes)
     if n_kills:
         print(f"kill -9 of a recording loop process, {n_kills} times:", flush=True)
-        losses = kills(n_kills)
+        wall, by_tick, failed = kills(n_kills)
         print(
-            f"  loss: median {np.median(losses):.3f} s, max {max(losses):.3f} s "
-            f"over {n_kills} kills, no gap (target <= 1 s)"
+            f"  loss by the wall clock: median {np.median(wall):.3f} s, max {max(wall):.3f} s; "
+            f"by the ticks seen: median {np.median(by_tick):.3f} s, max {max(by_tick):.3f} s"
         )
+        print(f"  over {n_kills} kills, no gap (target <= 1 s); {failed} child(ren) did not start")
 
 
 if __name__ == "__main__":
