@@ -69,15 +69,36 @@ def _cmd_console(args: argparse.Namespace) -> int:
         )
         return 2
     from app.console.access import check_token
+    from app.sessions.cli_options import PresetError, RecordingError, read_session_options
+    from app.sessions.console_start import session_runtime_factory
 
     try:
         check_token(token)  # before the server binds its port
     except ValueError as exc:
         print(f"stewart-dock console: {exc}", file=sys.stderr)
         return 2
+    try:
+        options = read_session_options(args)
+    except (PresetError, RecordingError) as exc:
+        print(f"refused: {exc}", file=sys.stderr)
+        return 2
     config = _loop_config(args)
     cls = runtime_class(args)
-    run_console(args.host, args.port, token, lambda: cls(config, speed=args.speed))
+    factory = session_runtime_factory(lambda: cls(config, speed=args.speed), options)
+    if args.replay or args.compare:
+        from app.sessions.replay_start import replay_factory
+
+        factory = replay_factory(args.replay, args.compare)
+        if factory is None:
+            return 2
+    run_console(
+        args.host,
+        args.port,
+        token,
+        factory,
+        preset_dir=args.preset_dir,
+        record_dir=args.record_dir,
+    )
     # the console, its loop (and its process) and the server are stopped: end here, without
     # the interpreter's final collection of a large heap (seconds on a loaded machine)
     sys.stdout.flush()
@@ -90,6 +111,33 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     docking.run(Path(args.out), compliance="on", misalignment=args.misalignment, seed=args.seed)
     return 0
+
+
+def _cmd_preset(args: argparse.Namespace) -> int:
+    from app.sessions.cli_options import PresetError, read_preset
+    from app.sessions.presets import describe, paper_defaults, save
+
+    try:
+        if args.action == "show":
+            print(describe(read_preset(args.file)))
+        else:  # defaults: write the built-in preset to FILE, to edit
+            import getpass
+            from dataclasses import replace
+
+            from app.sessions.presets import now_utc
+
+            preset = replace(paper_defaults(), saved_by=getpass.getuser(), saved_at=now_utc())
+            print(save(args.file, preset))
+    except PresetError as exc:
+        print(f"refused: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _cmd_recording(args: argparse.Namespace) -> int:
+    from app.sessions.recording_cli import run_recording_command
+
+    return run_recording_command(args)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -128,6 +176,9 @@ def _add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
+    from app.sessions.cli_options import add_session_options
+    from app.sessions.recording_cli import add_recording_arguments
+
     parser = argparse.ArgumentParser(
         prog="stewart-dock",
         description="Compliant segment docking with a Stewart platform: console and experiments.",
@@ -153,9 +204,25 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     )
     p.add_argument("--speed", type=float, default=1.0, help="sim speed x real time")
     _add_run_options(p)
+    add_session_options(p)
+    p.add_argument("--preset-dir", default="presets", help="folder of the console's presets")
+    p.add_argument("--record-dir", default="recordings", help="folder of Record in the console")
+    p.add_argument("--replay", default=None, metavar="PATH.mcap", help="play a recording")
+    p.add_argument(
+        "--compare", default=None, metavar="PATH.mcap", help="with --replay: overlay this one"
+    )
     handlers["console"] = _cmd_console
 
-    handlers["experiment"] = add_experiment_parser(sub)
+    handlers["experiment"] = add_experiment_parser(sub)  # --preset, --record on each
+
+    p = sub.add_parser("preset", help="show a preset, or write the paper defaults to edit")
+    p.add_argument("action", choices=("show", "defaults"))
+    p.add_argument("file", help="preset TOML file (show: or 'paper defaults')")
+    handlers["preset"] = _cmd_preset
+
+    p = sub.add_parser("recording", help="inspect, repair or export an MCAP recording")
+    add_recording_arguments(p)
+    handlers["recording"] = _cmd_recording
 
     p = sub.add_parser("demo", help="headless docking run with a one-screen summary")
     p.add_argument("--out", default="out/demo")

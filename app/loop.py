@@ -45,6 +45,7 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
+from collections.abc import Callable
 from dataclasses import replace
 from functools import partial
 from typing import NamedTuple
@@ -214,6 +215,8 @@ class DockingLoop:
         self.last_command: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._batch_command = None  # (commanded, lengths, rates, phase) of a batched run
         self._commands: deque = deque()
+        # command_tap(loop, command, apply): called instead of apply(command) when set
+        self.command_tap: Callable | None = None
         self._lock = threading.Lock()
         self.run_state = "paused"
         self.faults: list[str] = []
@@ -326,7 +329,10 @@ class DockingLoop:
             self._commands.clear()
         for command in commands:
             try:
-                self.apply(command)
+                if self.command_tap is None:
+                    self.apply(command)
+                else:  # an observer (the session's audit trail) around the same apply
+                    self.command_tap(self, command, self.apply)
             except (ValueError, TypeError) as exc:
                 self.last_refusal = f"{command.kind}: {exc}"
 
@@ -407,6 +413,16 @@ class DockingLoop:
             )
         self._adm_ramp = (old, new, self.tick_count)
         self.admittance_params = new
+
+    def settle_tuning(self) -> None:
+        """Finish a pending admittance ramp at once. Only before the first tick, when nothing has
+        moved: a headless run started from a preset runs on its values from t = 0."""
+        if self.tick_count != 0:
+            raise LoopError("settle_tuning is only allowed before the first tick")
+        if self._adm_ramp is not None:
+            self.admittance.retune(self._adm_ramp[1])
+            self.admittance.reset()  # at rest, no memory yet: the new law from now
+            self._adm_ramp = None
 
     def _ramp_admittance(self) -> None:
         """Move the law's coefficients toward the operator's new ones (app/tuning.py)."""

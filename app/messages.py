@@ -42,6 +42,7 @@ class Command:
     kind: str
     args: tuple[tuple[str, object], ...] = ()
     client: str | None = None
+    holder: str | None = None  # who held the console's control lease when it was sent
 
     def get(self, name: str, default=None):
         for key, value in self.args:
@@ -100,3 +101,5 @@ class Snapshot:
     # (t_step [s], axis) of the response being recorded, or None
     step_readouts: tuple = ()
     step_active: tuple | None = None
+    # the loop owner's recording (app/sessions/loop_tap.py): path, duration_s, bytes, dropped
+    recording: tuple[tuple[str, object], ...] = ()

@@ -32,6 +32,7 @@ from app.loop import DockingLoop, LoopConfig
 from app.messages import Command, Snapshot
 from app.pacing import Pacer, PacingStats
 from app.quaternions import rotation_wxyz
+from app.sessions.loop_tap import SessionTap
 from app.supervisor import (
     LoopDown,
     LoopHealth,
@@ -78,9 +79,10 @@ def loop_params(loop: DockingLoop) -> tuple[tuple[str, object], ...]:
 
 
 def snapshot_of(
-    loop: DockingLoop, stats: PacingStats | None = None, heartbeat: int = 0
+    loop: DockingLoop, stats: PacingStats | None = None, heartbeat: int = 0, recording: tuple = ()
 ) -> Snapshot:
-    """The immutable view of ``loop`` after its last tick (``heartbeat``: the owner's cycle)."""
+    """The immutable view of ``loop`` after its last tick (``heartbeat``: the owner's cycle;
+    ``recording``: the owner's recording status, app/sessions/loop_tap.py)."""
     p, R = loop.plant.platform_pose()
     w, x, y, z = rotation_wxyz(R)
     r = loop.record
@@ -98,6 +100,7 @@ def snapshot_of(
         params=loop_params(loop),
         step_readouts=loop.step_watch.readouts,
         step_active=loop.step_watch.active,
+        recording=recording,
     )
     if stats is not None:
         base.update(
@@ -151,6 +154,7 @@ class Runtime:
         self.policy = policy or SupervisorPolicy(hang_after_s=THREAD_HANG_AFTER_S)
         self.speed = speed
         self._verdict = Verdict()
+        self.session = SessionTap()  # recording and the audit trail, beside the loop
         self._new_loop()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -161,6 +165,7 @@ class Runtime:
 
     def _new_loop(self) -> None:
         self.loop = DockingLoop(self.config)
+        self.session.attach(self.loop)
         self._pacer = Pacer(self.config.control_dt, speed=self.speed)
         self._beat = 0
         self._watchdog = Watchdog()
@@ -183,7 +188,10 @@ class Runtime:
         health = self._verdict.health
         if health.down:
             raise LoopDown(health.refusal(command.kind))
-        self.loop.submit(command)
+        if self.session.takes(command):  # record start/stop: the owner's, not the loop's
+            self.session.submit(command)
+        else:
+            self.loop.submit(command)
 
     def latest(self) -> Snapshot:
         health = self._verdict.health
@@ -191,9 +199,11 @@ class Runtime:
 
     def step_once(self) -> Snapshot:
         """Run one tick in the caller's thread (tests, headless use without the thread)."""
+        self.session.before_tick(self.loop)
         self.loop.tick()
+        self.session.after_tick(self.loop)
         self._beat += 1
-        self._latest = snapshot_of(self.loop, self._pacer.stats(), self._beat)
+        self._latest = snapshot_of(self.loop, self._pacer.stats(), self._beat, self.session.status)
         return self._latest
 
     def start(self) -> None:
@@ -222,6 +232,7 @@ class Runtime:
             self._watch = None
         if not self._verdict.health.down:
             self._verdict.set("stopped")
+        self.session.close()  # a recording ends finished, also one never started as a thread
 
     def restart(self) -> None:
         """A clean loop (new plant and controllers, paused) after the old one died or hung.
@@ -243,7 +254,7 @@ class Runtime:
         """One paced cycle of the loop thread: wait for the tick's deadline, tell the loop how
         many periods the pacer skipped (its overrun watchdog), tick, publish."""
         self._beat += 1
-        self._latest = paced_tick(self.loop, self._pacer, self._beat)
+        self._latest = paced_tick(self.loop, self._pacer, self._beat, self.session)
         self._watchdog.saw(self._beat)
         return self._latest
 
@@ -271,14 +282,22 @@ class Runtime:
                 self._verdict.set("hung", f"no heartbeat for {self._watchdog.silence():.2f} s")
 
 
-def paced_tick(loop: DockingLoop, pacer: Pacer, heartbeat: int = 0) -> Snapshot:
-    """Wait for the next deadline, report skipped periods to the loop, tick, snapshot.
-    Skipped periods count as overruns only while the loop runs (not paused, stopped, held)."""
+def paced_tick(
+    loop: DockingLoop, pacer: Pacer, heartbeat: int = 0, session: SessionTap | None = None
+) -> Snapshot:
+    """Wait for the next deadline, report skipped periods to the loop, tick, snapshot
+    (``session``: the owner's recording tap, around the tick). Skipped periods count as
+    overruns only while the loop runs (not paused, stopped, held)."""
     before = pacer.overruns
     pacer.wait(count=loop.run_state == "running")
     loop.note_overruns(pacer.overruns - before)
+    if session is None:
+        loop.tick()
+        return snapshot_of(loop, pacer.stats(), heartbeat)
+    session.before_tick(loop)
     loop.tick()
-    return snapshot_of(loop, pacer.stats(), heartbeat)
+    session.after_tick(loop, pacer.last_lateness_ms)
+    return snapshot_of(loop, pacer.stats(), heartbeat, session.status)
 
 
 def _raise_priority() -> str:
@@ -311,6 +330,7 @@ def _child(config: LoopConfig, speed: float, commands, snapshots, parent_pid: in
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the console stops us, no traceback
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGHUP, on_signal)
+    rt = None
     try:
         if speed > 0:
             _raise_priority()
@@ -323,12 +343,18 @@ def _child(config: LoopConfig, speed: float, commands, snapshots, parent_pid: in
                 cmd = commands.recv()
                 if cmd is _STOP:
                     return
-                rt.loop.submit(cmd)
+                try:
+                    rt.submit(cmd)  # record start/stop go to the session tap
+                except TypeError:  # not a Command: dropped
+                    pass
             beat += 1
-            snapshots.send(paced_tick(rt.loop, pacer, beat))
+            snapshots.send(paced_tick(rt.loop, pacer, beat, rt.session))
         why = "a stop signal" if stop.is_set() else "its parent is gone"
     except (EOFError, OSError, KeyboardInterrupt) as exc:
         why = f"its pipes closed ({exc!r})"  # the parent closed its ends, or is gone
+    finally:
+        if rt is not None:
+            rt.session.close()  # the recording is finished with the loop
     print(f"stewart-dock loop process: stopping on {why}", file=sys.stderr, flush=True)
 
 

@@ -22,6 +22,8 @@ import time
 import traceback
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -43,11 +45,13 @@ from app.console.plots import LivePlots
 from app.console.pool import POOL_WORKERS, warm_pool
 from app.console.readout import ReadoutView
 from app.console.scene import ConsoleScene, wxyz_to_matrix
+from app.console.sessions_panel import PresetPanel, RecordPanel
 from app.console.specs import DragSpring
 from app.console.status import StatusLine
 from app.console.strip import LiveStrip, followed_axis
 from app.heap import HeapKeeper
 from app.messages import Command, Snapshot
+from app.sessions.replay import ReplayRuntime
 from app.supervisor import LoopDown
 from robot.geometry import StewartGeometry
 from robot.kinematics import pose_to_matrix
@@ -104,6 +108,8 @@ class Console:
         plot_hz: float = 10.0,
         sync_hz: float = 5.0,
         drag: DragSpring | None = None,
+        preset_dir: str | Path = "presets",
+        record_dir: str | Path = "recordings",
     ) -> None:
         self.server, self.runtime = server, runtime
         self.drag_spring = drag or DragSpring()
@@ -170,6 +176,17 @@ class Console:
             self.docking = DockingView(gui, runtime.fixed_face_pose())
         # a camera preset moves only the pressing browser's own camera: watchers may use it
         self.guard.open_uuids |= {self.docking.buttons._impl.uuid}
+        with tabs.add_tab("Session"):  # presets and recording (app/console/sessions_panel.py)
+            self.presets = PresetPanel(
+                server,
+                self.submit,
+                runtime.latest,
+                steer_refusal=self.steer_refusal,
+                preset_dir=Path(preset_dir),
+            )
+            self.recording = RecordPanel(
+                server, self.submit, steer_refusal=self.steer_refusal, record_dir=record_dir
+            )
         self.scene = ConsoleScene(server, runtime.geometry, runtime.fixed_face_pose())
         self._drag_client: int | None = None
         self._drag_lock = threading.Lock()
@@ -182,6 +199,11 @@ class Console:
         # next upkeep; counted for every connection, also one that never became a full client
         self.heap = HeapKeeper()
         server._websock_server.on_client_disconnect(self.heap.note_disconnect)
+        self.replay = None  # the replay controls when the runtime plays a recording
+        if isinstance(runtime, ReplayRuntime):
+            from app.console.replay_panel import ReplayPanel
+
+            self.replay = ReplayPanel(self, runtime)
         self._frame = 0
         self._last_snapshot: Snapshot | None = None
         self._fixed_key = None
@@ -194,9 +216,11 @@ class Console:
     # -- commands to the runtime -----------------------------------------------------------
     def submit(self, command: Command) -> bool:
         """``runtime.submit`` for the console's controls; False when the loop is down: the
-        sender is told why, and an E-STOP that no loop receives is announced to everyone."""
+        sender is told why, and an E-STOP that no loop receives is announced to everyone.
+        The command carries who held the control lease when it was sent (the audit trail of a
+        recording, app/sessions/loop_tap.py)."""
         try:
-            self.runtime.submit(command)
+            self.runtime.submit(self._stamped(command))
         except LoopDown as exc:
             if command.kind == "estop":
                 self.loop_view.estop_undelivered(str(exc))
@@ -209,6 +233,10 @@ class Console:
         if command.kind == "inject" and command.client is not None:
             self._injected_by.add(command.client)
         return True
+
+    def _stamped(self, command: Command) -> Command:
+        holder = client_name(self.lease.holder)
+        return replace(command, holder=holder) if holder else command
 
     def _client_id(self, name: str | None) -> int | None:
         for cid in self.server.get_clients():
@@ -299,7 +327,9 @@ class Console:
         self.scene.dragging = False
         try:
             self.runtime.submit(
-                Command.make("drag", client=client_name(cid), wrench=(0.0,) * 6, active=False)
+                self._stamped(
+                    Command.make("drag", client=client_name(cid), wrench=(0.0,) * 6, active=False)
+                )
             )
         except LoopDown:
             pass  # no loop: nothing acts
@@ -333,7 +363,9 @@ class Console:
                 return
         try:
             self.runtime.submit(
-                Command.make("drag", client=client_name(cid), wrench=wrench, active=True)
+                self._stamped(
+                    Command.make("drag", client=client_name(cid), wrench=wrench, active=True)
+                )
             )
         except LoopDown:
             pass  # the status line and the banner say so
@@ -355,6 +387,7 @@ class Console:
         self._part("plots", self._plots_part, snap, new)
         self._part("docking", self._docking_part, snap)
         self._part("readout", self._readout_part, snap)
+        self._part("session", self._session_part, snap)
         self._part("drag", self._drag_pull, snap)  # every frame while dragging, even paused
 
     def _part(self, name: str, part: Callable, *args) -> None:
@@ -414,6 +447,12 @@ class Console:
     def _readout_part(self, snap: Snapshot) -> None:
         if self._frame % self._every_sync == 0:
             self.readout.update(snap)
+
+    def _session_part(self, snap: Snapshot) -> None:
+        if self._frame % self._every_sync == 0:
+            self.recording.show(snap)
+            if self.replay is not None:
+                self.replay.sync()
 
     def _loop(self) -> None:
         next_t = time.perf_counter()
@@ -476,6 +515,7 @@ def run_console(
     *,
     environment_map: bool = True,
     stop_event: threading.Event | None = None,
+    **console_kwargs,
 ) -> None:
     """Serve the console on ``host``:``port`` until Ctrl-C (or ``stop_event``); blocking.
 
@@ -492,7 +532,9 @@ def run_console(
     try:
         runtime = runtime_factory()
         runtime.start()
-        console = build_console(server, runtime, token=token, environment_map=environment_map)
+        console = build_console(
+            server, runtime, token=token, environment_map=environment_map, **console_kwargs
+        )
         bound = server.get_port()
         shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
         print(f"stewart-dock console: {token_url(shown, bound, token)}", flush=True)

@@ -45,9 +45,13 @@ class ExperimentParser(argparse.ArgumentParser):
         return namespace, extras
 
 
-def add_common_options(p: argparse.ArgumentParser) -> None:
-    """The options every experiment takes. Add options common to all experiments here."""
+def add_common_options(p: argparse.ArgumentParser, loop: bool = True) -> None:
+    """The options every experiment takes. Add options common to all experiments here.
+    ``loop``: the experiment runs the docking loop, so it can be recorded (``--record``)."""
+    from app.sessions.cli_options import add_session_options
+
     p.add_argument("--out", required=True, help="output directory")
+    add_session_options(p, record=loop)  # --preset FILE, --record PATH.mcap
 
 
 def _seed(p: argparse.ArgumentParser) -> None:
@@ -195,6 +199,7 @@ class Experiment:
     help: str
     add_options: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], None]
+    loop: bool = True  # runs the docking loop (so it takes --record)
 
 
 EXPERIMENTS: tuple[Experiment, ...] = (
@@ -203,6 +208,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "the admittance law alone under an ideal step wrench",
         _opts_admittance_step,
         _run_admittance_step,
+        loop=False,  # the law alone: nothing for --record to record
     ),
     Experiment(
         "response", "step response of the whole robot (Fig. 8)", _opts_response, _run_response
@@ -231,10 +237,12 @@ def add_experiment_parser(sub) -> Callable[[argparse.Namespace], int]:
     )
     for exp in EXPERIMENTS:
         q = names.add_parser(exp.name, help=exp.help, description=exp.help)
-        add_common_options(q)
+        add_common_options(q, loop=exp.loop)
         exp.add_options(q)
         q.set_defaults(experiment=exp)
-    return run_experiment
+    from app.sessions.cli_options import with_session_options
+
+    return with_session_options(run_experiment)  # a bad preset or path: exit 2, nothing runs
 
 
 def run_experiment(args: argparse.Namespace) -> int:
