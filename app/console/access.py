@@ -223,7 +223,7 @@ class ServerGuard:
     def __init__(
         self,
         max_rate: float = 200.0,
-        unauthorised_rate: float = 20.0,
+        unauthorised_rate: float = 100.0,
         estop_rate: float = 20.0,
         disconnect_factor: float = 5.0,
     ) -> None:
@@ -392,10 +392,10 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
 
     viser hands each incoming message to two handlers, the server's (shared GUI and scene)
     and the connection's (camera, the client's own GUI), each as a task. Here the server's is
-    replaced by the judge, called synchronously as the message is decoded, and the
-    connection's, on connection, by a gate that calls both of viser's handlers only for a
-    message the judge let through: nothing refused reaches viser's state, its broadcast or a
-    callback. An authorised E-STOP press is applied by the judge itself (``on_estop``).
+    emptied and the connection's replaced, on connection, by a gate that judges the message
+    once and only then calls both of viser's handlers: nothing refused reaches viser's state,
+    its broadcast or a callback. An authorised E-STOP press is applied by the gate itself
+    (``on_estop``); the rates are taken before decoding (:func:`_install_paced_consumer`).
     """
     from viser import _messages
 
@@ -522,32 +522,10 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
             return None
         return wl.REFUSED_TYPE, t.__name__
 
-    async def done() -> None:
-        return None
+    async def nothing(client_id, message) -> None:
+        return None  # every message is judged and dispatched by its connection's gate
 
-    def judge_now(client_id, message):
-        """viser's server-scoped dispatch, called as each message is decoded (before any
-        task is queued): the verdict is taken here, in arrival order, so a refused message
-        costs no more work, and an E-STOP press is applied here, ahead of every task a flood
-        queued. The message's connection task (``gated``) then acts on the verdict."""
-        try:
-            refusal = judge(client_id, message)
-        except Exception as exc:  # a message the judges did not foresee: refused
-            refusal = (wl.REFUSED_TYPE, f"{type(message).__name__}: {exc!r}")
-        if refusal is not None:
-            guard.refuse(client_id, *refusal)
-            message._guard_verdict = _REFUSED
-        elif type(message) is _messages.GuiUpdateMessage and message.uuid in guard.estop_uuids:
-            guard.passed += 1
-            message._guard_verdict = _REFUSED  # nothing for viser to do: pressed here
-            if guard.on_estop is not None:
-                guard.on_estop(client_id)
-        else:
-            guard.passed += 1
-            message._guard_verdict = _ALLOWED
-        return done()
-
-    ws._handle_incoming_message = judge_now
+    ws._handle_incoming_message = nothing
     _install_paced_consumer()
 
     def on_connect(conn) -> None:
@@ -575,8 +553,18 @@ def guard_server(server, gate: TokenGate, max_rate: float = 200.0) -> ServerGuar
             _PACED[websocket] = pace
 
         async def gated(client_id, message) -> None:
-            if getattr(message, "_guard_verdict", None) is not _ALLOWED:
-                return  # refused (or never judged: refused too)
+            try:
+                refusal = judge(client_id, message)
+            except Exception as exc:  # a message the judges did not foresee: refused
+                refusal = (wl.REFUSED_TYPE, f"{type(message).__name__}: {exc!r}")
+            if refusal is not None:
+                guard.refuse(client_id, *refusal)
+                return
+            guard.passed += 1
+            if type(message) is _messages.GuiUpdateMessage and message.uuid in guard.estop_uuids:
+                if guard.on_estop is not None:  # pressed here: nothing for viser to do
+                    guard.on_estop(client_id)
+                return
             await inner_server(client_id, message)
             await inner_conn(client_id, message)
 

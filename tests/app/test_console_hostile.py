@@ -298,7 +298,7 @@ def test_a_token_guess_flood_is_disconnected(fresh):
     text = stranger.uuid_of("GuiTextMessage", "access token")
     closed0 = rig.console.guard.disconnected
     try:
-        for k in range(400):
+        for k in range(int(1.5 * rig.console.guard.disconnect_factor * 100)):  # 100/s untokened
             stranger.send(_gui(text, {"value": f"guess-{k:05d}"}))
     except Exception:  # the server closed it mid-flood
         pass

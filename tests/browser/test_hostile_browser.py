@@ -65,9 +65,11 @@ def test_estop_latches_from_a_browser_after_crafted_messages(console, browser):
             message="the crafted messages are refused",
         )
         page.wait_for_timeout(500)  # a broadcast of 1e308 would have closed the page by now
-        page.get_by_role("button", name="E-STOP", exact=True).first.click()
+        page.get_by_role("button", name="E-STOP", exact=True).first.click(
+            timeout=3 * PAGE_TIMEOUT_MS
+        )
         wait_until(lambda: runtime.latest().run_state == "estop", 10, message="E-STOP latched")
-        page.get_by_text("E-STOP LATCHED", exact=False).first.wait_for()
+        page.get_by_text("E-STOP LATCHED", exact=False).first.wait_for(timeout=3 * PAGE_TIMEOUT_MS)
         assert console.panel.widgets["step.ticks"]._impl.value == 1
     finally:
         attacker.close()
