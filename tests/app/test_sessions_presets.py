@@ -150,5 +150,7 @@ def test_the_admittance_step_takes_the_preset_gains(tmp_path):
     assert main([*argv, "--preset", str(tmp_path / "soft.toml")]) == 0
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["final_value"] == pytest.approx(20.0 / 4.0e3)  # 20 N on 4 N/mm [m]
-    assert main([*argv, "--record", str(tmp_path / "x.mcap")]) == 2
+    with pytest.raises(SystemExit) as refused:  # it has no loop to record: not its option
+        main([*argv, "--record", str(tmp_path / "x.mcap")])
+    assert refused.value.code == 2
     assert not (tmp_path / "x.mcap").exists()
