@@ -10,22 +10,24 @@ from app.cli import build_parser, main
 from app.experiments import adaptation, admittance_step, docking, response, tables, tracking
 from app.experiments.commands import EXPERIMENTS
 
+SESSION = {"--preset", "--record"}  # every experiment that runs the loop (app/sessions)
 OWN = {
     "admittance-step": {
-        "--out", "--axis", "--wrench", "--order", "--damping", "--duration", "--alpha-form",
+        "--out", "--preset", "--axis", "--wrench", "--order", "--damping", "--duration", "--alpha-form",
     },
-    "response": {"--out", "--seed", "--damping", "--alpha-form"},
-    "tracking": {"--out", "--controller", "--seed"},
-    "docking": {"--out", "--compliance", "--misalignment", "--controller", "--seed"},
-    "table2": {"--out", "--seed", "--repetitions", "--damping", "--alpha-form"},
-    "table3": {"--out", "--seed", "--repetitions"},
-    "adaptation": {"--out", "--seed"},
+    "response": {"--out", "--seed", "--damping", "--alpha-form", *SESSION},
+    "tracking": {"--out", "--controller", "--seed", *SESSION},
+    "docking": {"--out", "--compliance", "--misalignment", "--controller", "--seed", *SESSION},
+    "table2": {"--out", "--seed", "--repetitions", "--damping", "--alpha-form", *SESSION},
+    "table3": {"--out", "--seed", "--repetitions", *SESSION},
+    "adaptation": {"--out", "--seed", *SESSION},
 }  # fmt: skip
 # a value each option accepts, to try it where it does not belong
 VALUES = {
     "--axis": "z", "--wrench": "20", "--order": "integer", "--damping": "fixed",
     "--duration": "4", "--alpha-form": "normalised", "--seed": "3", "--controller": "arsmc",
     "--compliance": "off", "--misalignment": "1,1,0,0,0", "--repetitions": "2",
+    "--record": "x.mcap",
 }  # fmt: skip
 
 
