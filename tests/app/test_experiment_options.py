@@ -13,7 +13,8 @@ from app.experiments.commands import EXPERIMENTS
 SESSION = {"--preset", "--record"}  # every experiment that runs the loop (app/sessions)
 OWN = {
     "admittance-step": {
-        "--out", "--preset", "--axis", "--wrench", "--order", "--damping", "--duration", "--alpha-form",
+        "--out", "--preset", "--axis", "--wrench", "--order", "--damping", "--duration",
+        "--alpha-form",
     },
     "response": {"--out", "--seed", "--damping", "--alpha-form", *SESSION},
     "tracking": {"--out", "--controller", "--seed", *SESSION},
