@@ -128,6 +128,7 @@ class Console:
         self.status = StatusLine(gui)
         install_estop_key(server)  # Esc presses E-STOP (app/console/estop_key.py)
         take = gui.add_button("Take control", hint="steer from this browser; the others watch")
+        self.take_button = take
 
         async def on_take(event) -> None:  # on viser's event loop: before the next message
             self.take_control(event.client_id)

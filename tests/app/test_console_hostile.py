@@ -63,7 +63,7 @@ class Rig:
 
     @property
     def take_uuid(self) -> str:
-        return next(iter(self.console.guard.open_uuids - {self.uuid("estop")}))
+        return self.console.take_button._impl.uuid
 
     def state(self) -> str:
         return self.runtime.latest().run_state
@@ -251,7 +251,7 @@ def test_the_lease_holders_wrench_ramps_out_when_its_lease_ends(fresh):
         holder.value(rig.uuid("run"), True)
         assert _until(lambda: rig.state() == "running")
         holder.value(rig.uuid("inject.profile"), "step")  # stays until released
-        holder.value(rig.uuid("inject.force"), (0.0, 0.0, 50.0))
+        holder.value(rig.uuid("inject.force/2"), 50.0)  # the F_z slider
         assert _until(lambda: rig.console.panel.local["inject.force"] == (0.0, 0.0, 50.0))
         assert _until(lambda: rig.console.panel.local["inject.profile"] == "step")
         holder.value(rig.uuid("inject"), True)
