@@ -243,6 +243,7 @@ def test_injected_fx_slider_drag_pushes_live_and_every_browser_shows_it(app, pag
         page.locator(f'[id="{control_id(page, "profile")}"]').click()
         page.get_by_role("option", name="hold", exact=True).click()
         wait_until(lambda: console.panel.local["inject.profile"] == "hold", WAIT_S)
+        page.get_by_role("listbox").first.wait_for(state="hidden")  # not over the sliders
         slider, box = slider_parts(page, "F_x [N]")
         drag_slider(page, slider, 0.6)  # -200 .. 200 N: about +40 N
         fx = lambda: runtime.latest().wrench_injected[0]  # noqa: E731
