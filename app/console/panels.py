@@ -386,7 +386,12 @@ class ControlPanel:
         self._refused.pop(name, None)
         if self.local["inject.profile"] != "hold":
             return None
-        command = self._inject_command(client_name(client_id))
+        # the loop's "hold" freezes what is applied: a live push applies the new wrench at
+        # once and keeps it, which is the loop's "step"
+        wrench = tuple(self.local["inject.force"]) + tuple(self.local["inject.torque"])
+        command = Command.make(
+            "inject", client=client_name(client_id), profile="step", wrench=wrench, duration=0.5
+        )
         self._submit(command)
         return command
 

@@ -170,7 +170,7 @@ def test_wrench_sliders_push_live_with_the_hold_profile_only(panel):
     assert panel.receive("inject.force/2", 15.0, client_id=1) is None  # "step": on Apply
     panel.receive("inject.profile", "hold", client_id=1)
     cmd = panel.receive("inject.torque/0", -2.5, client_id=1)
-    assert panel.sent == [cmd] and dict(cmd.args)["profile"] == "hold"
+    assert panel.sent == [cmd] and dict(cmd.args)["profile"] == "step"  # applied, kept
     assert dict(cmd.args)["wrench"] == (0.0, 0.0, 15.0, -2.5, 0.0, 0.0)
     assert panel.receive("inject.torque/0", 1e9, client_id=1) is None  # beyond the limit
     assert len(panel.sent) == 1 and panel.local["inject.torque"] == (-2.5, 0.0, 0.0)
