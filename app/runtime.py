@@ -73,7 +73,7 @@ def loop_params(loop: DockingLoop) -> tuple[tuple[str, object], ...]:
         "filter.cutoff_hz": float(sens.cutoff_hz),
         "gravity_compensation.enabled": bool(sens.gravity_compensation),
     }
-    for key in ("c", "eta", "k", "upsilon", "a", "m_min", "m_max"):
+    for key in ("c", "eta", "k", "upsilon", "a", "m_min", "m_max", "dead_zone"):
         items[f"arsmc.{key}"] = float(ars[key])
     return tuple(items.items())
 

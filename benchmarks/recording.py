@@ -143,8 +143,8 @@ def kills(count: int) -> tuple[list[float], list[float], int]:
                 time.sleep(rng.uniform(1.5, 3.0))
                 seen = rt.latest().tick
                 kill_ns = time.time_ns()
-                os.kill(rt._proc.pid, signal.SIGKILL)
-                rt._proc.join(10.0)
+                os.kill(rt._child.proc.pid, signal.SIGKILL)
+                rt._child.proc.join(10.0)
             finally:
                 rt.stop()
             read = read_linear(path)

@@ -323,6 +323,17 @@ PARAMS: tuple[ParamSpec, ...] = (
         "arsmc", "m_max", "inertia max", "scalar", 200.0, unit="kg", interval=_pos(1000.0), step=0.5
     ),
     ParamSpec(
+        "arsmc",
+        "dead_zone",
+        "adaptation dead zone",
+        "scalar",
+        1.5,
+        unit="mm/s",
+        interval=Interval(0.0, 100.0),
+        step=0.1,
+        hint="|s| inside it leaves the inertia estimate as it is (noise, not inertia error)",
+    ),
+    ParamSpec(
         "filter",
         "cutoff_hz",
         "filter cutoff",

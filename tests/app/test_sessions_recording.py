@@ -145,8 +145,8 @@ def test_sigkill_of_the_recording_process_loses_at_most_the_last_second(tmp_path
             time.sleep(0.01)
         time.sleep(0.5)
         seen = rt.latest().tick  # a tick the loop has done before the kill
-        os.kill(rt._proc.pid, signal.SIGKILL)
-        rt._proc.join(10.0)
+        os.kill(rt._child.proc.pid, signal.SIGKILL)
+        rt._child.proc.join(10.0)
     finally:
         rt.stop()
     ticks = [m["tick"] for m in _ticks(path)]

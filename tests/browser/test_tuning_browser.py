@@ -292,10 +292,13 @@ def test_readout_of_a_20_n_x_step_matches_step_metrics_on_the_tick_records(app, 
             slider_parts(page, label)[1].fill("0")
         box.fill("20")
         wait_until(lambda: console.panel.local["inject.force"] == (20.0, 0.0, 0.0), WAIT_S)
-        n_before = len(runtime.latest().step_readouts)
+        # the loop keeps its last few readouts: wait for a new last one, not for a longer list
+        before = runtime.latest().step_readouts[-1:]
         page.get_by_role("button", name="Apply wrench", exact=True).first.click()
         wait_until(
-            lambda: len(runtime.latest().step_readouts) > n_before, WAIT_S, message="a readout"
+            lambda: runtime.latest().step_readouts[-1:] not in ((), before),
+            WAIT_S,
+            message="a readout",
         )
         shown = wait_until(
             lambda: re.search(

@@ -236,11 +236,23 @@ def test_dead_zone_freezes_the_estimate_inside_and_adapts_on_s_minus_delta_outsi
         np.testing.assert_allclose(new.m_hat, m0.m_hat + dt * p.upsilon * s_delta * w, rtol=1e-14)
 
 
-def test_dead_zone_estimate_converges_on_an_exciting_reference():
+def test_dead_zone_stops_the_drift_an_unknown_force_drives():
     """1-DOF masses, a persistently exciting reference (2 rad/s, 10 mm), a bounded unknown
-    force: with the dead zone (above the noise-free |s| of the robust layer) the estimate
-    still converges to the true mass, and stays put once there."""
-    p = ArsmcParams(upsilon=3e6, dead_zone=2e-4, m_max=100.0)
-    _, _, e, m_hat, _ = _simulate(p, 1e-3, 12.0)
-    np.testing.assert_allclose(m_hat[-1], M_TRUE, rtol=0.1)
+    force. Without a dead zone the unknown force keeps driving the estimate (it still moves by
+    5 % or more over the last 2 s); with the dead zone it stops once |s| stays near the zone
+    (under 1 % over the last 2 s), inside its bounds, and tracking is as good. The price of
+    any dead zone: the estimate stops where it is, not at the true mass (here up to 45 % off;
+    docs/adaptation.md reports the same on the robot)."""
+    free = ArsmcParams(upsilon=3e6, dead_zone=0.0, m_max=100.0)
+    zoned = ArsmcParams(upsilon=3e6, dead_zone=2e-4, m_max=100.0)
+    _, _, e_free, m_free, _ = _simulate(free, 1e-3, 12.0)
+    _, _, e, m_hat, _ = _simulate(zoned, 1e-3, 12.0)
+
+    def drift(m):
+        return np.abs(m[-1] - m[-2000]) / m[-1]
+
+    assert drift(m_free).max() > 0.05
+    assert np.all(drift(m_hat) < 0.01)
+    assert np.all((m_hat >= zoned.m_min) & (m_hat <= zoned.m_max))
     assert np.abs(e[-2000:]).max() < 1e-4
+    assert np.abs(e_free[-2000:]).max() < 1e-4
