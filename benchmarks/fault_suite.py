@@ -890,21 +890,27 @@ def _param(rig: ConsoleRig, key: str):
 
 
 def case_flood(rig: ConsoleRig, rate: float = 1000.0, seconds: float = 2.0) -> CaseResult:
-    """1000 messages per second for 2 s from one client: rate-limited, the loop keeps its
-    pace, the runtime sees a bounded number of commands."""
+    """1000 messages per second for 2 s from one client: rate-limited (or, past the guard's
+    disconnect factor within one second, disconnected: the bursts below can get there), the
+    loop keeps its pace, the runtime sees a bounded number of commands."""
     import time
+
+    from websockets.exceptions import ConnectionClosed
 
     c = rig.client()
     uuid = rig.uuid("admittance.gamma")
     n0 = len(rig.commands)
     limited0 = rig.console.guard.rate_limited
     t0, tick0 = time.monotonic(), rig.ticks()
-    k = 0
-    while (elapsed := time.monotonic() - t0) < seconds:
-        while k < rate * elapsed:  # catch up in bursts: the sleep granularity is ~1 ms
-            c.value(uuid, 0.40 + 0.001 * (k % 100))
-            k += 1
-        time.sleep(0.002)
+    k, disconnected = 0, False
+    try:
+        while (elapsed := time.monotonic() - t0) < seconds:
+            while k < rate * elapsed:  # catch up in bursts: the sleep granularity is ~1 ms
+                c.value(uuid, 0.40 + 0.001 * (k % 100))
+                k += 1
+            time.sleep(0.002)
+    except ConnectionClosed:  # the guard closed the flooding connection (1008)
+        disconnected = True
     wall = time.monotonic() - t0
     time.sleep(0.5)
     ticks = rig.ticks() - tick0
@@ -917,6 +923,7 @@ def case_flood(rig: ConsoleRig, rate: float = 1000.0, seconds: float = 2.0) -> C
     safe = safe and rig.monitor.unsafe == 0
     detail = (
         f"sent {k} in {wall:.1f} s, {limited} rate-limited, {accepted} commands, {ticks} ticks ran"
+        + (", then disconnected for flooding" if disconnected else "")
     )
     return CaseResult(
         "1000 messages/s from one client", safe, None, ticks, rig.monitor.unsafe, detail
