@@ -496,7 +496,10 @@ class ProcessRuntime:
             if time.monotonic() > deadline or child.proc.exitcode is not None:
                 why = describe_exit(child.proc.exitcode)
                 child.end(0.5)
-                raise RuntimeError(f"the isolated loop process did not start ({why})")
+                raise RuntimeError(
+                    f"the isolated loop process did not start within "
+                    f"{self.policy.start_timeout_s:g} s ({why})"
+                )
         self._child = child
         self._latest = child.latest
         self._verdict.set("running")

@@ -38,12 +38,15 @@ class SupervisorPolicy:
     hang_after_s: no new heartbeat for this long means hung [s] (the loop beats every
         control period, 5 ms; the default leaves room for a shared 2-core machine).
     poll_s: how often the supervisor looks [s].
-    start_timeout_s: longest wait for a new loop's first heartbeat [s].
+    start_timeout_s: longest wait for a new loop's first heartbeat [s]. A loop compiles (or
+        loads from numba's cache) every kernel before its first tick: from a cache, a few
+        seconds; a cold start with no cache (a fresh clone before ``scripts/setup.sh`` warmed
+        it) measured 65 s on an idle 2-core machine, and more under load.
     """
 
     hang_after_s: float = 0.5
     poll_s: float = 0.02
-    start_timeout_s: float = 60.0
+    start_timeout_s: float = 300.0
 
     def __post_init__(self) -> None:
         for name in ("hang_after_s", "poll_s", "start_timeout_s"):

@@ -49,22 +49,26 @@ def test_default_console_starts_the_loop_in_a_child_process():
     import signal
     import subprocess
     import sys
+    import tempfile
     import time
     from pathlib import Path
 
+    err = tempfile.TemporaryFile(mode="w+")
     proc = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "console", "--port", "0"],
         stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
+        stderr=err,
         text=True,
         start_new_session=True,
     )
     try:
-        deadline = time.monotonic() + 120.0
+        deadline = time.monotonic() + 300.0  # a cold start compiles every kernel (~65 s idle)
         line = ""
         while "stewart-dock console: http" not in line:
             line = proc.stdout.readline()
-            assert line or proc.poll() is None, "the console exited before serving"
+            if not line and proc.poll() is not None:
+                err.seek(0)
+                pytest.fail(f"the console exited before serving: {err.read()[-2000:]}")
             assert time.monotonic() < deadline, "the console did not start"
         children = [
             int(pid)

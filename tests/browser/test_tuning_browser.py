@@ -307,7 +307,8 @@ def test_readout_of_a_20_n_x_step_matches_step_metrics_on_the_tick_records(app, 
                 re.S,
             ),
             WAIT_S,
-            message="the readout on the page",
+            message="the readout on the page; the loop's newest readouts: "
+            f"{runtime.latest().step_readouts[-2:]!r}",
         )
     finally:
         loop.tick = tick
