@@ -291,7 +291,16 @@ def test_readout_of_a_20_n_x_step_matches_step_metrics_on_the_tick_records(app, 
         for label in ("F_x [N]", "F_y [N]", "F_z [N]", "T_x [N*m]", "T_y [N*m]", "T_z [N*m]"):
             slider_parts(page, label)[1].fill("0")
         box.fill("20")
-        wait_until(lambda: console.panel.local["inject.force"] == (20.0, 0.0, 0.0), WAIT_S)
+        # every component in before the step: a late torque box (an earlier test's value
+        # going to 0 after Apply) would start a second step and close this one unmeasured
+        wait_until(
+            lambda: (
+                console.panel.local["inject.force"] == (20.0, 0.0, 0.0)
+                and console.panel.local["inject.torque"] == (0.0, 0.0, 0.0)
+                and console.panel.local["inject.profile"] == "step"
+            ),
+            WAIT_S,
+        )
         # the loop keeps its last few readouts: wait for a new last one, not for a longer list
         before = runtime.latest().step_readouts[-1:]
         page.get_by_role("button", name="Apply wrench", exact=True).first.click()
