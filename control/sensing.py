@@ -25,7 +25,7 @@ Bad samples are never read as zero force: :func:`sensing_step` raises
 Completing a tare changes the bias by ``delta``; the filter state is shifted by
 ``-zi_unit * delta`` so the filter behaves as if the new bias had always been in place
 (linear filter with unit DC gain): the filtered output carries no decaying remnant of the
-old offset. The tick that completes the tare still reports with the old bias.
+old offset. The tick that completes the tare reports with the new bias, all its outputs.
 
 Limitations: statics only (the load's inertial wrench under acceleration is not removed);
 ``R_world_sensor`` must be a rotation matrix (finite is checked, orthonormality is not).
@@ -301,7 +301,13 @@ def sensing_step(
             bias = tare_sum / state.tare_n
             delta = bias - state.bias
             z = z - ss.zi_unit * delta
-            y_kept = y - delta
+            # this sample is reported with the new bias too: a caller that starts its
+            # admittance on the tick the tare completes must not see the old offset (the
+            # payload error, 130 N at -25 %) as a force step
+            y_kept = y = y - delta
+            tared, comp = tared - delta, comp - delta
+            face = model.face_map @ y
+            q_i = np.concatenate((r @ face[:3], r @ face[3:]))
     new_state = SensingState(
         bias, z, y_kept, stamp, raw_bytes, repeats, tare_left, state.tare_n, tare_sum
     )

@@ -84,8 +84,15 @@ def test_tare_in_tilted_orientations_recovers_the_bias():
         assert pipe.taring
         out = pipe.step(_reading(r, bias=bias), k, r)
     assert not pipe.taring
-    # The completing tick still reports with the old bias, consistently across its outputs.
-    np.testing.assert_allclose(out.tared, _reading(r, bias=bias), atol=0)
+    # The completing tick reports with the new bias, consistently across its outputs: its
+    # sample's tared reading is the load's gravity alone, the filter output as if the new
+    # bias had always been subtracted (a unit-DC-gain filter of compensated readings at
+    # rest in changing tilts sees the constant bias alone, so with it removed: zero).
+    np.testing.assert_allclose(out.tared, _reading(r, bias=bias) - pipe.state.bias, atol=1e-12)
+    np.testing.assert_allclose(out.tared, _params().gravity_wrench(r), atol=1e-10)
+    np.testing.assert_allclose(out.compensated, 0.0, atol=1e-10)
+    np.testing.assert_allclose(out.filtered, 0.0, atol=1e-9)
+    np.testing.assert_allclose(out.q_i, 0.0, atol=1e-9)
     f, t = out.filtered[:3], out.filtered[3:]
     np.testing.assert_allclose(
         out.q_i, np.concatenate([r @ f, r @ (t - np.cross(FACE, f))]), atol=1e-12
