@@ -158,7 +158,9 @@ def test_a_hung_loop_process_is_found_killed_and_latched(isolated):
     finally:
         if not _gone(pid):
             os.kill(pid, signal.SIGCONT)
-    assert rt.policy.hang_after_s <= detected < rt.policy.hang_after_s + 3.0
+    # silence counts from the last beat, which came up to a period (5 ms) and the pipe's
+    # delivery before the SIGSTOP that t0 follows
+    assert rt.policy.hang_after_s - 0.05 <= detected < rt.policy.hang_after_s + 3.0
     assert _until(lambda: _gone(pid), 5.0)  # a hung loop is not left to wake up later
     with pytest.raises(LoopDown, match="hung"):
         rt.submit(Command.make("run"))
