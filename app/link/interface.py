@@ -1,44 +1,24 @@
-"""What the upper computer sees of its lower computer, whichever it is.
+"""The link's exchange with a lower computer across UDP, one period at a time.
 
-The split of the loop plugs in here: the upper computer's tick calls
-``lower.exchange(LegCommand(...))`` once per period and gets back the newest measured
-:class:`~app.link.protocol.State` (legs, raw wrench, drive state, faults). Two
-implementations are meant to satisfy :class:`LowerComputer`: the embedded one (the plant and
-the leg servo in process, stepped by ``exchange``; to be built on top of
-:class:`~app.link.lower_rules.LowerRules`) and :class:`~app.link.udp_lower.UdpLowerComputer`
-(the same rules' other end across UDP). The upper computer never knows which it has.
+The loop's own boundary is :class:`app.lower.interface.LowerComputer` (measure / period /
+configure / reset / arm / clear / status), with the embedded implementation in
+app/lower/embedded.py. :class:`LegCommand` is defined there (mode "run" / "hold" / "estop";
+``estop`` a property) and re-exported here. :class:`LinkExchange` is the exchange-level
+protocol the UDP implementation of that boundary is built on:
+:class:`~app.link.udp_lower.UdpLowerComputer` calls ``exchange(LegCommand(...))`` once per
+period and gets back the newest measured :class:`~app.link.protocol.State` (legs, raw
+wrench, drive state, faults).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Protocol
 
-from app.link.errors import DatagramError, LinkConfigError
-from app.link.protocol import State, Vec6, as_vec6
+from app.link.protocol import State
+from app.lower.interface import LegCommand  # the loop's command, defined at the boundary
 
 
-@dataclass(frozen=True)
-class LegCommand:
-    """The upper computer's references for one period: ``length_ref`` [m], ``rate_ref`` [m/s],
-    ``accel_ref`` [m/s^2] per leg; ``estop`` asks for an E-stop instead."""
-
-    length_ref: Vec6
-    rate_ref: Vec6
-    accel_ref: Vec6
-    estop: bool = False
-
-    def __post_init__(self):
-        for name in ("length_ref", "rate_ref", "accel_ref"):
-            try:
-                object.__setattr__(self, name, as_vec6(name, getattr(self, name)))
-            except DatagramError as exc:
-                raise LinkConfigError(str(exc)) from exc
-        if not isinstance(self.estop, bool):
-            raise LinkConfigError(f"estop must be a bool, got {self.estop!r}")
-
-
-class LowerComputer(Protocol):
+class LinkExchange(Protocol):
     """One period's exchange with a lower computer, and the operator's link actions."""
 
     @property
@@ -57,3 +37,8 @@ class LowerComputer(Protocol):
 
     def clear_estop(self) -> None:
         """Release a latched E-stop of the lower computer into HOLD."""
+
+
+LowerComputer = LinkExchange  # the name this protocol had before app/lower/
+
+__all__ = ["LegCommand", "LinkExchange", "LowerComputer"]
