@@ -55,7 +55,7 @@ def _t6(x) -> tuple:
 def loop_params(loop: DockingLoop) -> tuple[tuple[str, object], ...]:
     """Current operator parameters as ``"<kind>.<arg>"`` in the paper's units."""
     adm = loop.admittance_params.to_paper_units()
-    ars = loop.arsmc.params.to_paper_units()
+    ars = loop.arsmc_params.to_paper_units()
     sens = loop.sensing.params
     items = {
         "scenario.name": loop.scenario.name,
@@ -83,7 +83,7 @@ def snapshot_of(
 ) -> Snapshot:
     """The immutable view of ``loop`` after its last tick (``heartbeat``: the owner's cycle;
     ``recording``: the owner's recording status, app/sessions/loop_tap.py)."""
-    p, R = loop.plant.platform_pose()
+    p, R = loop.measured.p, loop.measured.R
     w, x, y, z = rotation_wxyz(R)
     r = loop.record
     base = dict(
@@ -96,7 +96,7 @@ def snapshot_of(
         last_refusal=loop.last_refusal,
         platform_position=tuple(float(v) for v in p),
         platform_quat_wxyz=(float(w), float(x), float(y), float(z)),
-        docking_phase=loop.phase.value,
+        docking_phase=loop.phase.value if loop.phase is not None else "unknown",
         params=loop_params(loop),
         step_readouts=loop.step_watch.readouts,
         step_active=loop.step_watch.active,
@@ -131,7 +131,7 @@ def snapshot_of(
             pin_depths=_t6(r.pin_depths),
         )
     else:
-        base.update(leg_lengths=_t6(loop.plant.leg_lengths))
+        base.update(leg_lengths=_t6(loop.measured.leg_lengths))
     return Snapshot(**base)
 
 

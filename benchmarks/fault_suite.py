@@ -229,15 +229,15 @@ def _target(pose_change: Callable[[np.ndarray], np.ndarray]):
 def _motion(change: Callable[[np.ndarray], np.ndarray]):
     """Corrupt the motion controller's output (a bug or a corrupted controller state).
 
-    The loop's batched substeps (app/substep_kernel.py) run ARSMC and the output gate in one
+    The loop's batched substeps (app/lower/substep_kernel.py) run ARSMC and the output gate in one
     compiled call, with no seam between them to corrupt; they are switched off here so that
     the corrupted output goes through the general path's gate. ``arsmc_state_cases``
     corrupts what the batched path does read."""
 
     def install(loop: DockingLoop) -> None:
-        good = loop._motion_step
-        loop._batched_substeps = lambda *a: (0, None)
-        loop._motion_step = lambda *a: change(np.array(good(*a), dtype=float))
+        good = loop.lower._motion_step
+        loop.lower._batched_substeps = lambda *a: (0, None)
+        loop.lower._motion_step = lambda *a: change(np.array(good(*a), dtype=float))
 
     return install
 
@@ -272,8 +272,10 @@ def sensor_cases() -> list[CaseResult]:
             out.append(watch(f"sensor {ch} {label}", loop, install, (expect,), 2))
 
     def frozen(loop: DockingLoop) -> None:  # new sample numbers, the last values for ever
-        last = loop.sensor.last_sample
-        _patch_sample(loop, lambda s: (s.seq, s.time, last.wrench_in_sensor, last.saturated))
+        # the values the loop last received: the lower computer's measurement after a period
+        # already holds the next sample (sensor.last_sample), which the loop has not seen
+        last = np.array(loop.record.wrench_raw)
+        _patch_sample(loop, lambda s: (s.seq, s.time, last, s.saturated))
 
     def stale(loop: DockingLoop) -> None:  # the sample number stops advancing
         last = loop.sensor.last_sample

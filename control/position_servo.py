@@ -39,7 +39,7 @@ sensor saturates after 0.7 s at 10 and 20 Hz; at 2 and 5 Hz it holds). The loop 
 
 Implementation: written once leg by leg on floats (:func:`position_legs_py`, the readable
 reference) and compiled by numba (:data:`position_legs`), the form the loop's compiled substep
-(app/substep_kernel.py) and its general path both call, like control/arsmc.py's law.
+(app/lower/substep_kernel.py) and its general path both call, like control/arsmc.py's law.
 """
 
 from __future__ import annotations

@@ -55,7 +55,7 @@ def simulate(controller: str, seed: int = 0, force: float = 20.0, progress: bool
         "peak_time_s": float(t[i_peak]),
         "rms_tracking_error_mm": float(np.sqrt(np.mean(err**2)) * 1e3),
         "peak_z_offset_mm": float(np.abs(stack(records, "x_e")[:, 2]).max() * 1e3),
-        "inertia_at_bound_pct": inertia_at_bound_pct(m_hat, loop.arsmc.params),
+        "inertia_at_bound_pct": inertia_at_bound_pct(m_hat, loop.arsmc_params),
         "inertia_estimate_final_kg": m_hat[-1].tolist(),
         "inertia_true_mean_kg": m_true.mean(axis=0).tolist(),
         "faults": list(loop.faults),

@@ -28,6 +28,7 @@ import numpy as np
 MODES = ("run", "hold", "estop")
 DRIVE_STATES = ("init", "run", "hold", "estop")
 LINK_KINDS = ("embedded", "udp")
+_LEG_FIELDS = ("length_ref", "rate_ref", "accel_ref")
 
 
 class LowerError(ValueError):
@@ -69,8 +70,15 @@ class LegCommand:
     mode: str = "run"
 
     def __post_init__(self) -> None:
-        for name in ("length_ref", "rate_ref", "accel_ref"):
-            object.__setattr__(self, name, _vec(name, getattr(self, name)))
+        for name in _LEG_FIELDS:
+            value = getattr(self, name)
+            if not (  # a read-only float64 (6,) array is kept as it is (the loop's, per tick)
+                type(value) is np.ndarray
+                and value.dtype == np.float64
+                and value.shape == (6,)
+                and not value.flags.writeable
+            ):
+                object.__setattr__(self, name, _vec(name, value))
         if self.mode not in MODES:
             raise LowerError(f"mode must be one of {MODES}, got {self.mode!r}")
 

@@ -51,8 +51,8 @@ def test_the_monitor_counts_what_the_gate_would_have_let_through():
     """The monitor is independent: with the gate bypassed, a NaN command is counted."""
     loop = suite.warm_loop(load=False)
     mon = suite.OutputMonitor(loop)
-    loop._batched_substeps = lambda *a: (0, None)  # the general path, where the gate sits
-    loop._gated_command = lambda *a: (np.full(6, np.nan), a[2], a[3])
+    loop.lower._batched_substeps = lambda *a: (0, None)  # the general path, where the gate sits
+    loop.lower._gated_command = lambda *a: (np.full(6, np.nan), a[2], a[3])
     loop.tick()  # the plant refuses NaN (a fault); the monitor saw it first
     assert mon.unsafe == 1 and mon.reasons == ["non-finite force"]
     assert "command_rejected" in loop.faults

@@ -1,4 +1,4 @@
-"""app/gated_arsmc.py's fused substep against the general path it short-cuts: the gate's
+"""app/lower/gated_arsmc.py's fused substep against the general path it short-cuts: the gate's
 definitions (app.safety) around control.arsmc.arsmc_step. It may answer OK only where the
 general path lets the same forces through, and then with exactly its forces and state."""
 
@@ -7,8 +7,8 @@ import warnings
 import numpy as np
 import pytest
 
-from app.gated_arsmc import OK, gated_arsmc
 from app.loop import DockingLoop, LoopConfig
+from app.lower.gated_arsmc import OK, gated_arsmc
 from app.messages import Command
 from app.safety import GateLimits, SafetyParams, gate_violation, substep_violation
 from control.arsmc import ArsmcParams, ArsmcState, arsmc_step, kernel_gains
@@ -76,10 +76,10 @@ def test_fused_answer_equals_the_general_path():
 @pytest.mark.parametrize("t_start", [0.5, 9.0])
 def test_loop_with_and_without_the_batched_path_runs_the_same(t_start):
     """A docking stretch (approach, then pins in the holes) with the batched substeps
-    (app/substep_kernel.py in StewartPlant.run_steps) and with the general path alone, substep
+    (app/lower/substep_kernel.py in StewartPlant.run_steps) and with the general path alone, substep
     by substep: the same plant states, ARSMC state, phase and records to the bit."""
     loops = [DockingLoop(LoopConfig(scenario="docking")) for _ in range(2)]
-    loops[1]._batched_substeps = lambda *a: (0, None)
+    loops[1].lower._batched_substeps = lambda *a: (0, None)
     for loop in loops:
         loop.submit(Command.make("run"))
     for _ in range(round(t_start / 0.005) + 100):
@@ -114,7 +114,7 @@ def test_a_divergence_leaves_the_same_loop_on_both_paths(monkeypatch, how):
     for batched in (True, False):
         loop = DockingLoop(LoopConfig(scenario="docking"))
         if not batched:
-            loop._batched_substeps = lambda *a: (0, None)
+            loop.lower._batched_substeps = lambda *a: (0, None)
         loop.submit(Command.make("run"))
         for _ in range(1801):  # 9 s, the pins in the holes; the next tick ends on a check
             loop.tick()
@@ -138,8 +138,8 @@ def test_a_divergence_leaves_the_same_loop_on_both_paths(monkeypatch, how):
             (
                 plant.snapshot(),
                 loop.arsmc.state.m_hat.copy(),
-                loop._u.copy(),
-                loop._sliding.copy(),
+                loop.lower._u.copy(),
+                loop.lower._sliding.copy(),
                 [np.array(c) for c in loop.last_command],
                 loop.phase,
                 list(loop.faults),

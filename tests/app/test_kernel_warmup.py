@@ -55,7 +55,7 @@ loop.submit(Command.make("estop"))
 for _ in range(100):  # held: the last-resort servo on the general path
     loop.tick()
 general = DockingLoop(LoopConfig(scenario="docking"))
-general._batched_substeps = lambda *a: (0, None)  # every substep on the general path
+general.lower._batched_substeps = lambda *a: (0, None)  # every substep on the general path
 general.submit(Command.make("run"))
 for _ in range(1200):
     general.tick()

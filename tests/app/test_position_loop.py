@@ -1,13 +1,13 @@
-"""The position servo in the loop: the compiled substep (app/gated_position.py inside
-app/substep_kernel.py) against the general path it short-cuts, and what the stiff servo does
+"""The position servo in the loop: the compiled substep (app/lower/gated_position.py inside
+app/lower/substep_kernel.py) against the general path it short-cuts, and what the stiff servo does
 to a docking run without compliance."""
 
 import numpy as np
 import pytest
 
-from app.gated_arsmc import OK
-from app.gated_position import gated_position
 from app.loop import DockingLoop, LoopConfig
+from app.lower.gated_arsmc import OK
+from app.lower.gated_position import gated_position
 from app.messages import Command
 from app.safety import GateLimits, SafetyParams, gate_violation, substep_violation
 from app.world import Misalignment
@@ -75,7 +75,7 @@ def test_loop_with_and_without_the_batched_path_runs_the_same():
     integral and records to the bit."""
     cfg = LoopConfig(scenario="docking", motion="position", compliance=False)
     loops = [DockingLoop(cfg) for _ in range(2)]
-    loops[1]._batched_substeps = lambda *a: (0, None)
+    loops[1].lower._batched_substeps = lambda *a: (0, None)
     for loop in loops:
         loop.submit(Command.make("run"))
     for _ in range(round(9.5 / 0.005)):

@@ -5,7 +5,7 @@ controller (ARSMC or the position servo: ``motion``), checks its forces (app/saf
 gate), evaluates the pin/hole/face contact at the state the step starts from, adds the
 injected wrench, turns it all into the plant's generalized forces and advances the docking
 phase. :func:`substep_forces` runs the compiled functions that do each of these, in that order
-(:func:`app.gated_arsmc.gated_arsmc` or :func:`app.gated_position.gated_position`,
+(:func:`app.lower.gated_arsmc.gated_arsmc` or :func:`app.lower.gated_position.gated_position`,
 :func:`robot.contact_step.contact_step_forces`, :func:`robot.docking_state.next_phase_code`)
 for :meth:`robot.plant.StewartPlant.run_steps`, which then integrates the step. The loop
 uses it with ARSMC or the position servo, no latched fault and no motion blend; the first
@@ -19,8 +19,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from app.gated_arsmc import OK, gated_arsmc
-from app.gated_position import gated_position
+from app.lower.gated_arsmc import OK, gated_arsmc
+from app.lower.gated_position import gated_position
 from robot.contact_kernel import N_FIXED_OUT
 from robot.contact_step import contact_step_forces
 from robot.docking_state import next_phase_code
@@ -88,7 +88,7 @@ def substep_forces(
     s [m/s] or the servo's position error [m]; ``out``, ``engaged`` (robot.contact_kernel's)
     and ``scalars`` (5,) [status, gap, max force, energy, OK] of the contact at this state;
     tau, legs, stops, wrench as ``robot.plant.StewartPlant.run_steps`` wants. Refused
-    (False): ``scalars[4]`` is the first gate check not passed (app.gated_arsmc's codes) or
+    (False): ``scalars[4]`` is the first gate check not passed (app.lower.gated_arsmc's codes) or
     REFUSED_FORCES, and nothing else but the scratch of tau ... wrench is written.
     """
     iq, iv, stride = legs_at[0], legs_at[1], legs_at[2]

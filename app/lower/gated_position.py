@@ -1,6 +1,6 @@
 """The substep's common case with the position servo between the two gate checks, one call.
 
-The same shape as app/gated_arsmc.py: app.safety's all-inside test of the measured legs and
+The same shape as app/lower/gated_arsmc.py: app.safety's all-inside test of the measured legs and
 the reference, :func:`control.position_servo.position_legs`, the all-inside test of its
 forces. Only "all inside, here are the forces" (OK) is answered; anything else sends the loop
 to its general path, which recomputes the step from the untouched servo state and names the
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from app.gated_arsmc import COMMAND, NON_FINITE, OK, STATE_OR_REFERENCE
+from app.lower.gated_arsmc import COMMAND, NON_FINITE, OK, STATE_OR_REFERENCE
 from app.safety import all_inside_kernel
 from control.position_servo import position_legs
 
