@@ -73,6 +73,7 @@ from robot.kinematics import matrix_to_pose
 from robot.reachability import check_pose
 from robot.sensor import SensorParams
 
+START_TOLERANCE = (1e-3, 1e-3)  # [m, rad] a scenario's start, for a robot not reset there
 _ZERO6 = np.zeros(6)
 _ZERO6.setflags(write=False)
 _NAN6 = np.full(6, np.nan)
@@ -115,6 +116,7 @@ class DockingLoop:
         self.geometry = geometry or StewartGeometry()
         self.cell = DockingCell(geometry=self.geometry, misalignment=self.config.misalignment)
         self.fixed_face = self.cell.fixed_face()  # the fixed segment's actual face (p, R)
+        self._face_offset = self.geometry.face_in_platform  # [m] platform axes (a property)
         self.admittance_params = admittance or AdmittanceParams.paper_defaults(
             order=self.config.order, damping=self.config.damping
         )
@@ -213,7 +215,10 @@ class DockingLoop:
         if not resume:
             p_face, R = pose_to_matrix(scenario.start_face_pose)
             p = p_face - R @ self.geometry.face_in_platform
-            self.lower.reset(p, R)  # raises UnreachablePoseError, nothing changed
+            try:
+                self.lower.reset(p, R)  # raises UnreachablePoseError, nothing changed
+            except LowerError as exc:  # a real robot is not moved there: it must stand there
+                scenario = self._from_where_it_stands(scenario, exc)
             self.sensing = SensingPipeline(self._sensing_params())
             self.sensing.tare()  # zero drift (and payload error) removed at rest, first 0.2 s
             self.tick_count = 0
@@ -238,6 +243,26 @@ class DockingLoop:
         self.step_watch.reset()
         self.faults = []
         self.record: TickRecord | None = None
+
+    def _from_where_it_stands(self, scenario: Scenario, refusal: LowerError) -> Scenario:
+        """The scenario for a lower computer that cannot be reset (a real robot): "hold"
+        holds the measured pose; any other must find the robot within START_TOLERANCE of its
+        start (else LoopError, nothing changed)."""
+        m = self.lower.measure()
+        face = matrix_to_pose(m.p + m.R.dot(self._face_offset), m.R)
+        if scenario.name == "hold":
+            from app.scenarios import hold
+
+            return replace(hold(self.cell, face), mask=scenario.mask)
+        off = face - scenario.start_face_pose
+        distance, angle = float(np.linalg.norm(off[:3])), float(np.abs(off[3:]).max())
+        if not (distance <= START_TOLERANCE[0] and angle <= START_TOLERANCE[1]):
+            raise LoopError(
+                f"the lower computer cannot move the robot to the start of {scenario.name!r} "
+                f"({refusal}) and it stands {distance * 1e3:.2f} mm / {math.degrees(angle):.3f}"
+                " deg from it"
+            )
+        return scenario
 
     # -- the lower computer, and simulation access ----------------------------------------------
     @property
@@ -590,7 +615,7 @@ class DockingLoop:
             t=self.t,
             face_planned=plan[0],
             face_reference=ref.face,
-            face_actual=matrix_to_pose(m.p + m.R @ self.geometry.face_in_platform, m.R),
+            face_actual=matrix_to_pose(m.p + m.R.dot(self._face_offset), m.R),
             wrench_raw=wrench_raw,
             wrench_filtered=sensed.filtered if sensed is not None else _NAN6,
             wrench_face=sensed.q_i if sensed is not None else _NAN6,

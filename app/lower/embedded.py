@@ -115,17 +115,6 @@ class _BatchConstants(NamedTuple):
         )
 
 
-class _Rows(NamedTuple):
-    """One period's leg reference: at its start (l, l', l'' (6,) [m, m/s, m/s^2]) and
-    extrapolated to each substep (``lengths``, ``rates`` (n, 6))."""
-
-    legs: np.ndarray
-    l_dot: np.ndarray
-    l_ddot: np.ndarray
-    lengths: np.ndarray
-    rates: np.ndarray
-
-
 class EmbeddedLower:
     """The simulated lower computer (see the module docstring); a :class:`LowerComputer`.
 
@@ -236,7 +225,7 @@ class EmbeddedLower:
         rows = np.empty((2, self.n_sub, 6))
         taus, half_squares = self._substep_times, self._substep_half_squares
         substep_references(legs, l_dot, l_ddot, taus, half_squares, rows)
-        ref = _Rows(legs, l_dot, l_ddot, rows[0], rows[1])
+        ref = (rows[0], rows[1], l_ddot)  # the substeps' lengths, rates; the acceleration
         start = self.plant.time
         try:
             dyn = self.nominal.leg_dynamics(*self.plant.platform_pose())
@@ -443,10 +432,12 @@ class EmbeddedLower:
             self._phase = next_phase(self._phase, contact, self.docking_params)
         return (contact.wrench if contact is not None else _ZERO6), contact
 
-    def _substeps(self, ref: _Rows, dyn, injected: np.ndarray):
+    def _substeps(self, ref: tuple, dyn, injected: np.ndarray):
+        """The period's substeps; ``ref`` = (lengths, rates (n, 6) [m, m/s] at each substep,
+        the period's acceleration (6,) [m/s^2])."""
         plant, h = self.plant, self.plant_dt
         p_fix, R_fix = self.fixed_face
-        lengths, rates = ref.lengths, ref.rates
+        lengths, rates, _ = ref
         start, contact = 0, None
         if self._safe_hold is None and self._blend is None and self.motion in _BATCHED:
             try:
@@ -473,7 +464,7 @@ class EmbeddedLower:
             self._phase = next_phase(self._phase, contact, docking)
         return (contact.wrench if contact is not None else _ZERO6), contact
 
-    def _batched_substeps(self, ref: _Rows, dyn, injected: np.ndarray):
+    def _batched_substeps(self, ref: tuple, dyn, injected: np.ndarray):
         """The substeps of the common case (ARSMC or the position servo, no latched fault, no
         blend) in :meth:`robot.plant.StewartPlant.run_steps`, each one compiled call
         (app/lower/substep_kernel.py), until done or until one the kernel does not pass, which
@@ -481,7 +472,7 @@ class EmbeddedLower:
         ctl, fc, h = self.arsmc, self._batch_constants, self.plant_dt
         if fc is None:
             return 0, None
-        lengths, rates = ref.lengths, ref.rates
+        lengths, rates, l_ddot = ref
         if self.motion == "position":
             motion, servo = MOTION_POSITION, self.position
             gains, m_hat = self._position_gains, servo.state.integral.copy()
@@ -498,7 +489,7 @@ class EmbeddedLower:
         phase = np.array([code, code, 0])
         out, engaged, scalars = np.empty(fc.out_size), np.empty(fc.n_pins, np.bool_), np.empty(5)
         forces = partial(
-            substep_forces, fc.legs_at, fc.l0, fc.bounds, lengths, rates, ref.l_ddot,
+            substep_forces, fc.legs_at, fc.l0, fc.bounds, lengths, rates, l_ddot,
             dyn.gravity_forces, motion, gains, injected, *self.plant.force_constants, *fc.contact,
             fc.thresholds, fc.seat_tolerance, m_hat, commanded, phase, out, engaged, scalars,
         )  # fmt: skip
@@ -528,7 +519,7 @@ class EmbeddedLower:
         status, gap, f_max, energy, _ = scalars.tolist()
         return taken, self.contact.result_of(out, engaged, int(status), gap, f_max, energy)
 
-    def _gated_command(self, x, x_dot, l_d, ld_dot, ref: _Rows, dyn, t):
+    def _gated_command(self, x, x_dot, l_d, ld_dot, ref: tuple, dyn, t):
         """The motion controller's leg forces through the output gate (app/safety.py).
 
         The measured legs and the leg reference are checked before the controller runs (a bad
@@ -561,15 +552,15 @@ class EmbeddedLower:
         self.last_command = (u, l_d, ld_dot)
         return u, l_d, ld_dot
 
-    def _motion_step(self, motion, x, x_dot, l_d, ld_dot, ref: _Rows, dyn, h) -> np.ndarray:
+    def _motion_step(self, motion, x, x_dot, l_d, ld_dot, ref: tuple, dyn, h) -> np.ndarray:
         if motion == "arsmc":
-            u = self.arsmc.step(x, x_dot, l_d, ld_dot, ref.l_ddot, dyn.gravity_forces, h)
+            u = self.arsmc.step(x, x_dot, l_d, ld_dot, ref[2], dyn.gravity_forces, h)
             self._sliding = self.arsmc.s
             return u
         if motion == "position":
             return self.position.step(x, x_dot, l_d, ld_dot, dyn.gravity_forces, h)
         return inverse_dynamics_step(
-            self.inverse_dynamics, x, x_dot, l_d, ld_dot, ref.l_ddot, dyn.inertia,
+            self.inverse_dynamics, x, x_dot, l_d, ld_dot, ref[2], dyn.inertia,
             dyn.gravity_forces,
         )  # fmt: skip
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -29,6 +29,7 @@ MODES = ("run", "hold", "estop")
 DRIVE_STATES = ("init", "run", "hold", "estop")
 LINK_KINDS = ("embedded", "udp")
 _LEG_FIELDS = ("length_ref", "rate_ref", "accel_ref")
+_F64, _SHAPE6 = np.dtype(np.float64), (6,)
 
 
 class LowerError(ValueError):
@@ -53,6 +54,15 @@ def _vec(name: str, value, shape=(6,)) -> np.ndarray:
     return value
 
 
+def _kept(value) -> bool:
+    return (
+        type(value) is np.ndarray
+        and value.dtype == _F64
+        and value.shape == _SHAPE6
+        and not value.flags.writeable
+    )
+
+
 @dataclass(frozen=True, eq=False)
 class LegCommand:
     """The upper computer's references for one control period.
@@ -70,15 +80,11 @@ class LegCommand:
     mode: str = "run"
 
     def __post_init__(self) -> None:
-        for name in _LEG_FIELDS:
-            value = getattr(self, name)
-            if not (  # a read-only float64 (6,) array is kept as it is (the loop's, per tick)
-                type(value) is np.ndarray
-                and value.dtype == np.float64
-                and value.shape == (6,)
-                and not value.flags.writeable
-            ):
-                object.__setattr__(self, name, _vec(name, value))
+        if not (  # read-only float64 (6,) arrays are kept as they are (the loop's, per tick)
+            _kept(self.length_ref) and _kept(self.rate_ref) and _kept(self.accel_ref)
+        ):
+            for name in _LEG_FIELDS:
+                object.__setattr__(self, name, _vec(name, getattr(self, name)))
         if self.mode not in MODES:
             raise LowerError(f"mode must be one of {MODES}, got {self.mode!r}")
 
@@ -88,9 +94,9 @@ class LegCommand:
         return self.mode == "estop"
 
 
-@dataclass(frozen=True, eq=False)
-class SimTelemetry:
+class SimTelemetry(NamedTuple):
     """What only a simulated lower computer knows (None over a real link). World axes, SI.
+    Immutable (a NamedTuple, as app.loop_config.TickRecord: built every period).
 
     contact_wrench: (6,) contact wrench on the movable segment at its end face of the last
         substep [N, N*m]; contact: that substep's robot.contact.ContactResult (None when no
@@ -110,9 +116,10 @@ class SimTelemetry:
     inertia_true: np.ndarray
 
 
-@dataclass(frozen=True, eq=False)
-class Measured:
-    """One measurement of the lower computer, at its ``time`` [s].
+class Measured(NamedTuple):
+    """One measurement of the lower computer, at its ``time`` [s]. Immutable (a NamedTuple,
+    as app.loop_config.TickRecord: built every period, ~0.4 us against ~1.6 us for a frozen
+    dataclass); its arrays are read-only.
 
     leg_lengths [m], leg_rates [m/s]: (6,) measured legs;
     wrench_raw: (6,) the six-axis sensor's raw wrench in sensor axes [N, N*m], as sampled

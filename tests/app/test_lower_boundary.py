@@ -191,3 +191,31 @@ def test_a_gate_fault_of_the_lower_computer_latches_in_the_loop_and_clears_with_
     loop.submit(Command.make("clear_estop"))
     loop.tick()
     assert loop.faults == [] and loop.measured.faults == () and loop.run_state == "paused"
+
+
+class _NoResetLower(EmbeddedLower):
+    """A lower computer that, like a real robot, cannot be reset once it runs."""
+
+    def reset(self, p, R) -> None:
+        if getattr(self, "running", False):
+            raise LowerError("a real robot cannot be reset")
+        super().reset(p, R)
+
+
+def test_a_lower_computer_that_cannot_be_reset_starts_where_the_robot_stands():
+    config = LoopConfig(scenario="hold", sensor_noise=False)
+    lower = _NoResetLower(DockingCell(geometry=G, misalignment=config.misalignment))
+    lower.reset(G.home_position + np.array([0.004, -0.003, 0.002]), np.eye(3))
+    lower.running = True
+    loop = DockingLoop(config, lower=lower)  # "hold": holds the measured pose
+    start = loop.scenario.start_face_pose
+    face = loop.measured.p + G.face_in_platform
+    np.testing.assert_allclose(start[:3], face, atol=1e-9)
+    loop.submit(Command.make("run"))
+    for _ in range(100):
+        loop.tick()
+    assert loop.faults == [] and np.abs(loop.record.face_actual[:3] - face).max() < 1e-4
+    before = (loop.scenario, loop.tick_count)
+    with pytest.raises(ValueError, match=r"stands .* mm"):
+        loop.load_scenario("docking")  # 4 mm off its start: refused, nothing changed
+    assert (loop.scenario, loop.tick_count) == before and loop.lower.drive == "run"
