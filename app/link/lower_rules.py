@@ -314,6 +314,17 @@ class LowerRules:
             self._pending = None
         self.fault_bits |= Fault.ESTOP_LATCHED
 
+    def drive_stop(self, fault_bits: int) -> None:
+        """The drive stopped itself (its own fault reaction): enter ESTOP at once with the
+        drive-specific ``fault_bits`` (bits 16..31) set; released, like an E-stop, only by
+        HOLD + CLEAR_ESTOP (the bits then clear)."""
+        if isinstance(fault_bits, bool) or not isinstance(fault_bits, int):
+            raise LinkConfigError(f"fault_bits must be an integer, got {fault_bits!r}")
+        if not fault_bits or fault_bits & 0xFFFF or fault_bits >> 32:
+            raise LinkConfigError(f"drive fault bits are bits 16..31, got {fault_bits:#x}")
+        self._enter_estop()
+        self.fault_bits |= fault_bits
+
     def _peer_restart(self) -> None:
         self._counts["peer_restarts"] += 1
         self.fault_bits |= Fault.PEER_RESTART
@@ -354,7 +365,7 @@ class LowerRules:
     def _estop_period(self, cmd, length, rate) -> Setpoint:
         if cmd is not None and cmd.mode is Mode.HOLD and Flag.CLEAR_ESTOP in cmd.flags:
             self._mark_applied(cmd)
-            self.fault_bits &= ~int(Fault.ESTOP_LATCHED)
+            self.fault_bits &= ~int(Fault.ESTOP_LATCHED) & 0xFFFF
             return self._begin_hold(length, rate, DriveState.HOLD, cmd)
         if cmd is not None:
             self._mark_applied(cmd)

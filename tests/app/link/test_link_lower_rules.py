@@ -267,3 +267,18 @@ def test_bad_configuration_is_refused():
     rules = LowerRules(LowerConfig(peer=UPPER, limits=LIMITS), session=1)
     with pytest.raises(LinkConfigError):
         rules.period((float("nan"),) * 6, ZERO)
+
+
+def test_a_drive_stop_latches_estop_with_its_bits_until_clear_estop():
+    b = Bench()
+    b.arm()
+    b.rules.drive_stop(1 << 16)
+    sp = b.tick()
+    assert sp.drive_state is DriveState.ESTOP and b.state.drive_state is DriveState.ESTOP
+    assert b.state.fault_bits & (1 << 16) and b.state.fault_bits & Fault.ESTOP_LATCHED
+    assert b.send(b.command(flags=Flag.ARM)) is Reason.REFUSED  # RUN refused while stopped
+    assert b.send(b.command(mode=Mode.HOLD, flags=Flag.CLEAR_ESTOP)) is None
+    assert b.tick().drive_state is DriveState.HOLD
+    assert b.state.fault_bits == 0  # the drive's bits clear with the E-stop
+    with pytest.raises(LinkConfigError):
+        b.rules.drive_stop(Fault.LINK_TIMEOUT)  # a link bit is not the drive's to set
