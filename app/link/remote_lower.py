@@ -12,8 +12,11 @@ on the robot's assembly branch and takes two or three Newton steps.
 Decisions, as a real robot imposes them:
 
 - ``reset`` is refused: the real robot is where it is; a run starts from the measured pose.
+  (A "reset" to where the robot already is, at rest, changes nothing and is accepted: a run
+  whose scenario starts where lower-sim put the robot.)
 - ``configure`` (the servo's controller and gains) is refused: the servo belongs to the lower
-  computer (``stewart-dock lower-sim --controller``; a drive's own commissioning).
+  computer (``stewart-dock lower-sim --controller``; a drive's own commissioning); a call
+  that changes nothing is accepted.
 - An injected wrench is refused, and latches the link fault ``injection_refused`` (the loop
   holds): protocol version 1 carries no wrench down, and a virtual wrench added to the sensed
   one would move a real robot in the cell by a force nobody applied. Injection tests run on
@@ -51,6 +54,8 @@ INJECTION_REFUSED = "injection_refused"
 # computer's 20-period timeout, beyond the stalls of a loaded upper loop (it is not a hold
 # the lower computer needs: one that comes late is only counted late)
 KEEPER_AFTER = 10
+RESET_TOLERANCE = 1e-3  # [m] a "reset" to where the robot is: the lower's ARM tolerance
+RESET_SPEED = 5e-3  # [m/s] and at rest (the loop's own at-rest speed)
 
 
 class RemoteLowerError(LinkError, LowerError):
@@ -67,7 +72,8 @@ class RemoteLower:
     """A LowerComputer across UDP: ``link`` is the upper end; ``geometry`` the robot's (for
     the forward kinematics); ``n_sub`` the lower computer's substeps per period [-] (the
     loop's); ``measuring_range`` (6,) the sensor's saturation per channel [N, N*m];
-    ``connect_timeout`` [s] for the first State."""
+    ``connect_timeout`` [s] for the first State; ``motion`` the servo the lower computer is
+    said to run (it is chosen there: :meth:`configure` only accepts it unchanged)."""
 
     def __init__(
         self,
@@ -77,9 +83,11 @@ class RemoteLower:
         measuring_range=None,
         connect_timeout: float = 3.0,
         clock: Callable[[], int] = time.monotonic_ns,
+        motion: str = "arsmc",
     ):
         from robot.sensor import SensorParams
 
+        self.motion = motion  # the servo the lower computer is said to run (its own choice)
         self.link = link
         self.rules: UpperRules = link.rules
         self.geometry = geometry
@@ -118,12 +126,14 @@ class RemoteLower:
         n_sub: int = 5,
         allow_remote: bool = False,
         connect_timeout: float = 3.0,
+        motion: str = "arsmc",
     ) -> RemoteLower:
         """Bind ``listen``, talk to ``lower``; RemoteLowerError when no State comes."""
         transport = UdpTransport(listen, peer=lower, allow_remote=allow_remote)
         try:
             rules = UpperRules(UpperConfig(lower=lower), new_session_id(), time.monotonic_ns())
-            return cls(UdpLowerComputer(transport, rules), geometry, n_sub, None, connect_timeout)
+            link = UdpLowerComputer(transport, rules)
+            return cls(link, geometry, n_sub, None, connect_timeout, motion=motion)
         except BaseException:
             transport.close()
             raise
@@ -194,16 +204,39 @@ class RemoteLower:
         self._auto_arm = False
 
     def configure(self, motion=None, arsmc=None, inverse_dynamics=None, position=None) -> None:
+        """Refused (RemoteLowerError) unless it changes nothing: ``motion`` None or the
+        servo this side was told the lower computer runs (:attr:`motion`), no parameters."""
+        if (motion is None or motion == self.motion) and (
+            arsmc is None and inverse_dynamics is None and position is None
+        ):
+            return
         raise RemoteLowerError(
             "the leg servo belongs to the lower computer across the link: choose it there "
             "(stewart-dock lower-sim --controller), not from the upper computer"
         )
 
     def reset(self, p, R) -> None:
-        raise RemoteLowerError(
-            "a lower computer across the link cannot be reset: the robot is where it is; "
-            "the run starts from the measured pose"
-        )
+        """A real robot cannot be reset: accepted (changing nothing) only where the robot
+        already is, at rest: every leg of the pose (p [m], R) within the lower computer's
+        ARM tolerance (1 mm) of the measured legs and slower than 5 mm/s (a run then starts
+        from the measured pose); RemoteLowerError otherwise."""
+        from robot.errors import RobotError
+        from robot.kinematics import inverse_kinematics
+
+        try:
+            legs = inverse_kinematics(self.geometry, p, R)
+        except RobotError as exc:
+            raise RemoteLowerError(f"reset to an invalid pose: {exc}") from None
+        m = self.measure()
+        off = float(np.max(np.abs(legs - m.leg_lengths)))
+        speed = float(np.max(np.abs(m.leg_rates)))
+        if off > RESET_TOLERANCE or speed > RESET_SPEED:
+            raise RemoteLowerError(
+                "a lower computer across the link cannot be reset: the robot is where it is "
+                f"(a leg {off * 1e3:.1f} mm from the requested start, legs at up to "
+                f"{speed * 1e3:.1f} mm/s); the run starts from the measured pose: bring the robot "
+                "to the scenario's start on the lower computer (lower-sim --scenario)"
+            )
 
     def arm(self) -> None:
         """The operator's re-arm: clears the latched link fault, RUN + ARM from the measured

@@ -102,9 +102,11 @@ def test_reset_and_configure_are_refused_and_change_nothing(pair):
     _run(remote, HOME, 5)
     before = lower.rules.counts().applied
     with pytest.raises(RemoteLowerError, match="where it is"):
-        remote.reset(GEOMETRY.home_position, np.eye(3))
+        remote.reset(GEOMETRY.home_position + np.array([0.0, 0.0, 0.01]), np.eye(3))
     with pytest.raises(LowerError, match="lower-sim --controller"):
         remote.configure(motion="position")
+    remote.reset(GEOMETRY.home_position, np.eye(3))  # where it is, at rest: nothing to do
+    remote.configure(motion="arsmc")  # the servo it was said to run: nothing changes
     m = _run(remote, HOME, 5)
     assert m.drive == "run" and remote.status().fault is None
     assert lower.rules.counts().applied >= before + 3
