@@ -7,6 +7,7 @@
 - ``bench NAME``: one of the benchmarks under benchmarks/.
 - ``assets``: regenerate the URDF and meshes in assets/.
 - ``link-proxy``: a loopback UDP impairment proxy for the upper/lower link (docs/protocol.md).
+- ``lower-sim``: the simulated robot as a lower computer behind the link (app/link/lower_sim.py).
 """
 
 from __future__ import annotations
@@ -159,6 +160,14 @@ def _add_link_proxy(sub, handlers: dict[str, Callable]) -> None:
     handlers["link-proxy"] = proxy.run_from_args
 
 
+def _add_lower_sim(sub, handlers: dict[str, Callable]) -> None:
+    from app.link import lower_sim
+
+    p = sub.add_parser("lower-sim", help="the simulated robot as a lower computer over UDP")
+    lower_sim.add_arguments(p)
+    handlers["lower-sim"] = lower_sim.run_from_args
+
+
 def _add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
     if scenario:
         p.add_argument(
@@ -238,6 +247,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     sub.add_parser("assets", help="regenerate the URDF and meshes in assets/")
     handlers["assets"] = _cmd_assets
     _add_link_proxy(sub, handlers)
+    _add_lower_sim(sub, handlers)
     return parser, handlers
 
 
