@@ -188,7 +188,8 @@ class LowerSim:
             m.leg_lengths, m.leg_rates, m.wrench_raw, int(m.wrench_sample) & 0xFFFFFFFF, periods
         )
         cmd = sp.command
-        if self.applied is not None and cmd is not None and cmd.mode is Mode.RUN:
+        applied = cmd is not None and cmd.mode is Mode.RUN and sp.drive_state is DriveState.RUN
+        if self.applied is not None and applied:
             crc = zlib.crc32(encode_command(cmd))
             self.applied.append((cmd.session, cmd.sequence, cmd.echo, newest, crc))
         self.measured = self._follow(sp)

@@ -21,7 +21,7 @@ Decisions, as a real robot imposes them:
   holds): protocol version 1 carries no wrench down, and a virtual wrench added to the sensed
   one would move a real robot in the cell by a force nobody applied. Injection tests run on
   the embedded simulation.
-- While the loop does not call :meth:`period` for 10 periods (the console paused, or the
+- While the loop does not call :meth:`period` for 16 periods (the console paused, or the
   seconds a loop takes to start), a keeper thread answers each State with HOLD, so the lower
   computer is never left unanswered (it would time out into its own hold) and the upper's
   watchdog keeps running.
@@ -50,10 +50,10 @@ from app.lower.interface import LegCommand, LinkStatus, LowerError, Measured
 
 DRIVE_FAULT_MASK = 0xFFFF0000
 INJECTION_REFUSED = "injection_refused"
-# periods without a call of period() before the keeper answers HOLD: well inside the lower
-# computer's 20-period timeout, beyond the stalls of a loaded upper loop (it is not a hold
-# the lower computer needs: one that comes late is only counted late)
-KEEPER_AFTER = 10
+# periods without a call of period() before the keeper answers HOLD: a loop that has stopped
+# calling (paused, starting), never a stall of a running one (76 ms seen here at SCHED_FIFO);
+# below the lower computer's own 20-period timeout, which it would otherwise run into
+KEEPER_AFTER = 16
 RESET_TOLERANCE = 1e-3  # [m] a "reset" to where the robot is: the lower's ARM tolerance
 RESET_SPEED = 5e-3  # [m/s] and at rest (the loop's own at-rest speed)
 
@@ -174,8 +174,9 @@ class RemoteLower:
             return self._measurement(self.rules.newest)
 
     def period(self, command: LegCommand, injected: np.ndarray | None) -> Measured:
-        """Send ``command`` for the coming period; the measurement of the next State (or of
-        the newest, if none came within 1.5 periods: counted late by the rules)."""
+        """Send ``command`` for the coming period; the measurement of the next State. A State
+        lost or late is waited for (the rules count it lost or late) until the watchdog trips
+        (the link faults: the newest measurement is returned, the loop holds)."""
         if not isinstance(command, LegCommand):
             raise RemoteLowerError(f"need a LegCommand, got {type(command).__name__}")
         if injected is not None and np.any(np.asarray(injected, dtype=float) != 0.0):
@@ -187,9 +188,23 @@ class RemoteLower:
                 self._auto_arm = False
             elif command.mode == "run" and not rules.armed and self._auto_arm:
                 self._try_arm()
+            before = rules.newest
             state = self.link.exchange(command)
+            if state is before:  # lost or late: wait for it (a tick is one new measurement)
+                state = self._wait_new(before)
             self._last_period_ns = self._clock()
             return self._measurement(state)
+
+    def _wait_new(self, before: State | None) -> State | None:
+        """Wait for a State newer than ``before`` until the watchdog trips; the newest then.
+        Returning the same State again would feed the sensing the same sensor sample twice
+        (a frozen sensor to its check) and run the upper computer ahead of its measurements."""
+        period = self.rules.config.period
+        deadline = self._clock() + round((self.rules.config.timeout_periods + 1) * period * 1e9)
+        state = before
+        while state is before and self.rules.fault is None and self._clock() < deadline:
+            state = self.link.wait_state(period / 2)
+        return state
 
     def _try_arm(self) -> None:
         newest = self.rules.newest
