@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from app.link.robot_options import robot_options
 from app.loop_config import MOTION_CONTROLLERS
 
 ALPHA_FORMS = ("paper", "normalised")
@@ -32,6 +33,8 @@ class ExperimentParser(argparse.ArgumentParser):
 
     def parse_known_args(self, args=None, namespace=None):
         namespace, extras = super().parse_known_args(args, namespace)
+        if not extras and hasattr(namespace, "robot"):
+            _check_robot(self, namespace)
         if extras:
             name = self.prog.rsplit(" ", 1)[-1]
             refused = [a.split("=", 1)[0] for a in extras if a.startswith("-")] or extras
@@ -47,11 +50,26 @@ class ExperimentParser(argparse.ArgumentParser):
 
 def add_common_options(p: argparse.ArgumentParser, loop: bool = True) -> None:
     """The options every experiment takes. Add options common to all experiments here.
-    ``loop``: the experiment runs the docking loop, so it can be recorded (``--record``)."""
+    ``loop``: the experiment runs the docking loop, so it can be recorded (``--record``) and
+    drive a lower computer over the link (``--robot udp --lower --listen``)."""
+    from app.link.robot_options import add_robot_options
     from app.sessions.cli_options import add_session_options
 
     p.add_argument("--out", required=True, help="output directory")
     add_session_options(p, record=loop)  # --preset FILE, --record PATH.mcap
+    if loop:
+        add_robot_options(p)  # --robot sim|udp, --lower HOST:PORT, --listen HOST:PORT
+
+
+def _check_robot(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """The robot options checked together; ``--robot udp`` refused (exit code 2) by an
+    experiment that cannot run over the link, with its reason."""
+    from app.link.robot_options import check_robot_options
+
+    check_robot_options(parser, args)
+    experiment = getattr(args, "experiment", None)
+    if args.robot == "udp" and experiment is not None and experiment.not_over_link:
+        parser.error(f"--robot udp: the {experiment.name} experiment {experiment.not_over_link}")
 
 
 def _seed(p: argparse.ArgumentParser) -> None:
@@ -152,6 +170,7 @@ def _run_docking(args: argparse.Namespace) -> None:
         misalignment=args.misalignment,
         seed=args.seed,
         motion=args.controller,
+        robot=robot_options(args),
     )
 
 
@@ -191,6 +210,12 @@ def _run_table3(args: argparse.Namespace) -> None:
     tables.table3(Path(args.out), seeds=_seeds(args))
 
 
+_INJECTS = (
+    "injects test wrenches into the simulated plant, and no lower computer across the link "
+    "can be pushed by software: run it with --robot sim"
+)
+
+
 @dataclass(frozen=True)
 class Experiment:
     """One ``stewart-dock experiment`` subcommand."""
@@ -199,7 +224,8 @@ class Experiment:
     help: str
     add_options: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], None]
-    loop: bool = True  # runs the docking loop (so it takes --record)
+    loop: bool = True  # runs the docking loop (so it takes --record and --robot)
+    not_over_link: str = ""  # why it cannot run with --robot udp ("": it can)
 
 
 EXPERIMENTS: tuple[Experiment, ...] = (
@@ -211,19 +237,41 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         loop=False,  # the law alone: nothing for --record to record
     ),
     Experiment(
-        "response", "step response of the whole robot (Fig. 8)", _opts_response, _run_response
+        "response",
+        "step response of the whole robot (Fig. 8)",
+        _opts_response,
+        _run_response,
+        not_over_link=_INJECTS,
     ),
     Experiment(
-        "tracking", "tracking under an unknown force (Fig. 9)", _opts_tracking, _run_tracking
+        "tracking",
+        "tracking under an unknown force (Fig. 9)",
+        _opts_tracking,
+        _run_tracking,
+        not_over_link=_INJECTS,
     ),
     Experiment("docking", "segment docking end to end (Figs. 10-12)", _opts_docking, _run_docking),
-    Experiment("table2", "Table 2 over seeds, beside the paper", _opts_table2, _run_table2),
-    Experiment("table3", "Table 3 over seeds, beside the paper", _opts_table3, _run_table3),
+    Experiment(
+        "table2",
+        "Table 2 over seeds, beside the paper",
+        _opts_table2,
+        _run_table2,
+        not_over_link=_INJECTS,
+    ),
+    Experiment(
+        "table3",
+        "Table 3 over seeds, beside the paper",
+        _opts_table3,
+        _run_table3,
+        not_over_link=_INJECTS,
+    ),
     Experiment(
         "adaptation",
         "ARSMC's inertia adaptation ablated, on tracking and an exciting trajectory",
         _opts_adaptation,
         _run_adaptation,
+        not_over_link="changes the simulated plant's payload and the servo's law between runs, "
+        "which belong to the lower computer: run it with --robot sim",
     ),
 )
 
@@ -246,8 +294,15 @@ def add_experiment_parser(sub) -> Callable[[argparse.Namespace], int]:
 
 
 def run_experiment(args: argparse.Namespace) -> int:
-    """Run the experiment the parsed arguments name; 0 when it ran."""
-    args.experiment.run(args)
+    """Run the experiment the parsed arguments name; 0 when it ran, 2 when its lower
+    computer across the link cannot be reached (nothing ran)."""
+    from app.link.errors import LinkError
+
+    try:
+        args.experiment.run(args)
+    except LinkError as exc:
+        print(f"refused: {exc}", file=sys.stderr)
+        return 2
     sys.stdout.flush()
     return 0
 

@@ -36,8 +36,14 @@ def simulate(
     motion: str = "arsmc",
     hold_after_dock: float = 1.0,
     progress: bool = True,
+    robot=None,
 ):
-    """One docking run; returns (summary, columns, records, loop)."""
+    """One docking run; returns (summary, columns, records, loop). ``robot``: the
+    app.link.robot_options.RobotOptions of the run (None: the embedded simulation); over the
+    link the run is paced by the lower computer (real time) and the contact, which only a
+    simulation knows, is not in the summary (lower-sim prints its own peak and phase)."""
+    from app.link.remote_lower import lower_for
+
     cfg = LoopConfig(
         scenario="docking",
         compliance=compliance,
@@ -45,7 +51,8 @@ def simulate(
         seed=seed,
         motion=motion,
     )
-    loop = DockingLoop(cfg)
+    lower = lower_for(robot, cfg)  # None: the embedded simulation
+    loop = DockingLoop(cfg, lower=lower)
     docked_at: list[float] = []
     collided_at: list[float] = []
 
@@ -60,9 +67,13 @@ def simulate(
         return bool(collided_at) and lp.t >= collided_at[0] + 1.0
 
     label = f"docking compliance {'on' if compliance else 'off'}"
-    records, wall = run_loop(
-        loop, loop.scenario.duration, label=label, stop=stop, progress=progress
-    )
+    try:
+        records, wall = run_loop(
+            loop, loop.scenario.duration, label=label, stop=stop, progress=progress
+        )
+    finally:
+        if lower is not None:
+            lower.close()
     t = stack(records, "t")
     phases = [r.phase for r in records]
     force = stack(records, "contact_force_max")
@@ -93,8 +104,27 @@ def simulate(
         "wall_time_s": wall,
         "sim_seconds_per_wall_second": float(t[-1] / wall) if wall > 0 else None,
     }
+    if lower is not None:
+        summary.update(_over_link(records))
     columns = _columns(records, loop)
     return summary, columns, records, loop
+
+
+def _over_link(records) -> dict:
+    """What the upper computer knows of a run over the link: no contact (the lower computer's
+    simulation has it), the wrench it sensed at the end face."""
+    face = stack(records, "wrench_face")
+    return {
+        "docked": None,
+        "rigid_collision": None,
+        "peak_contact_force_n": None,
+        "peak_pin_lateral_force_n": None,
+        "peak_face_wrench": None,
+        "time_to_dock_s": None,
+        "final_phase": None,
+        "contact": "known only to the lower computer (lower-sim prints its peak and phase)",
+        "peak_sensed_face_force_n": float(np.nanmax(np.linalg.norm(face[:, :3], axis=1))),
+    }
 
 
 def _columns(records, loop) -> dict:
@@ -131,10 +161,13 @@ def run(
     seed: int = 0,
     motion: str = "arsmc",
     progress: bool = True,
+    robot=None,
 ) -> dict:
     out = out_dir(out)
     mis = Misalignment.parse(misalignment) if misalignment else Misalignment()
-    summary, columns, _, _ = simulate(compliance == "on", mis, seed, motion, progress=progress)
+    summary, columns, _, _ = simulate(
+        compliance == "on", mis, seed, motion, progress=progress, robot=robot
+    )
     summary["paper"] = {"peak_force_x_n": 96.7, "peak_force_z_n": 48.4, "docked_at_s": 20.0}
     write_csv(out / "timeseries.csv", columns)
     write_json(out / "summary.json", summary)

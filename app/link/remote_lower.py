@@ -387,3 +387,21 @@ class RemoteLower:
             self._fk_failed = True
             return
         self._pose = (p, R)
+
+
+def lower_for(robot, config) -> RemoteLower | None:
+    """The lower computer a run's :class:`~app.link.robot_options.RobotOptions` name: None for
+    ``--robot sim`` (the loop builds its embedded simulation), else a connected RemoteLower
+    (RemoteLowerError when no lower computer answers). ``config``: the run's LoopConfig."""
+    if robot is None or not robot.over_link:
+        return None
+    from robot.geometry import StewartGeometry
+
+    return RemoteLower.connect(
+        robot.lower,
+        robot.listen,
+        StewartGeometry(),
+        n_sub=config.n_sub,
+        allow_remote=robot.allow_remote,
+        motion=config.motion,
+    )

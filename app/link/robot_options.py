@@ -89,7 +89,7 @@ def add_robot_options(p: argparse.ArgumentParser) -> None:
         type=_address_arg,
         default=None,
         metavar="HOST:PORT",
-        help="with --robot udp: the address this side binds (the lower computer's --peer)",
+        help="with --robot udp: the address this side binds (the lower computer's peer address)",
     )
     p.add_argument(
         "--allow-remote",

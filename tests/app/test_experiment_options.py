@@ -10,7 +10,8 @@ from app.cli import build_parser, main
 from app.experiments import adaptation, admittance_step, docking, response, tables, tracking
 from app.experiments.commands import EXPERIMENTS
 
-SESSION = {"--preset", "--record"}  # every experiment that runs the loop (app/sessions)
+# every experiment that runs the loop: app/sessions' options and the lower computer's
+SESSION = {"--preset", "--record", "--robot", "--lower", "--listen", "--allow-remote"}
 OWN = {
     "admittance-step": {
         "--out", "--preset", "--axis", "--wrench", "--order", "--damping", "--duration",
@@ -28,7 +29,7 @@ VALUES = {
     "--axis": "z", "--wrench": "20", "--order": "integer", "--damping": "fixed",
     "--duration": "4", "--alpha-form": "normalised", "--seed": "3", "--controller": "arsmc",
     "--compliance": "off", "--misalignment": "1,1,0,0,0", "--repetitions": "2",
-    "--record": "x.mcap",
+    "--record": "x.mcap", "--robot": "sim",
 }  # fmt: skip
 
 
