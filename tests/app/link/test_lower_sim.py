@@ -1,0 +1,233 @@
+"""Acceptance of the link with the real robot simulation behind it: ``stewart-dock lower-sim``
+in a subprocess, the upper computer's loop (DockingLoop over RemoteLower) in this process, real
+UDP sockets on loopback, directly or through ``stewart-dock link-proxy`` in its own process.
+
+The docking run is a short one that reaches contact and docks (lowersim_harness.SHORT_DOCKING:
+9.5 s of sim time, at real time over the link; the full run is 23 s). Every applied command is
+audited against the bytes the upper really sent (lower-sim --audit).
+"""
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.link.protocol import Fault
+from app.link.realtime import realtime
+from app.link.remote_lower import RemoteLower
+from app.loop import DockingLoop, LoopConfig
+from app.messages import Command
+from app.world import Misalignment
+from robot.geometry import StewartGeometry
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from lowersim_harness import (
+    MISALIGNMENT,
+    RT,
+    SHORT_DOCKING,
+    SHORT_DOCKING_S,
+    LowerSimChild,
+    ProxyChild,
+    audit_violations,
+    free_port,
+    recording,
+)
+
+pytestmark = pytest.mark.slow
+
+GEOMETRY = StewartGeometry()
+CONFIG = LoopConfig(
+    scenario="docking",
+    scenario_args=SHORT_DOCKING,
+    misalignment=Misalignment.parse(MISALIGNMENT),
+)
+TICKS = round(SHORT_DOCKING_S / CONFIG.control_dt)
+
+
+def _ticks(loop, n, on_tick=None):
+    records = []
+    for _ in range(n):
+        loop.tick()
+        records.append(loop.record)
+        if on_tick is not None:
+            on_tick(loop)
+    return records
+
+
+@pytest.fixture(scope="module")
+def embedded():
+    """The same short docking run on the embedded lower computer: its peak contact force."""
+    loop = DockingLoop(CONFIG)
+    loop.submit(Command.make("run"))
+    records = _ticks(loop, TICKS)
+    assert loop.phase.value == "docked"
+    return max(r.contact_force_max for r in records)
+
+
+class Over:
+    """One run over the link: lower-sim (through a proxy if ``impairment``), the loop here."""
+
+    def __init__(self, tmp_path, scenario="docking", config=CONFIG, **impairment):
+        self.upper_port, self.lower_port = free_port(), free_port()
+        self.proxy = None
+        target = self.lower_port
+        peer = self.upper_port
+        if impairment:
+            up_side, low_side = free_port(), free_port()
+            peer, target = low_side, up_side
+        self.lower = LowerSimChild(self.lower_port, peer, tmp_path / "audit", scenario)
+        if impairment:
+            self.proxy = ProxyChild(
+                up_side, low_side, self.lower_port, self.upper_port, seed=7, **impairment
+            )
+        self._rt = realtime(RT)
+        self.scheduling = self._rt.__enter__()
+        self.remote = RemoteLower.connect(
+            ("127.0.0.1", target), ("127.0.0.1", self.upper_port), GEOMETRY, n_sub=config.n_sub
+        )
+        self.sent = recording(self.remote)
+        self.loop = DockingLoop(config, lower=self.remote)
+
+    def run(self, n, on_tick=None):
+        self.loop.submit(Command.make("run"))
+        return _ticks(self.loop, n, on_tick)
+
+    def finish(self):
+        self.remote.close()
+        self._rt.__exit__(None, None, None)
+        counts = self.lower.finish()
+        if self.proxy is not None:
+            self.proxy.stop()
+        assert audit_violations(counts["applied_log"], self.sent) == []
+        assert counts["applied"] == len(counts["applied_log"]) > 0, counts["line"]
+        return counts
+
+    def kill(self):
+        for child in (self.proxy, self.lower):
+            if child is not None and child.proc.poll() is None:
+                child.proc.kill()
+
+
+def _docked_like(counts, embedded_peak):
+    assert counts["phase"] == "docked", counts["line"]
+    assert abs(counts["peak_contact_n"] - embedded_peak) <= 0.10 * embedded_peak, (
+        counts["peak_contact_n"],
+        embedded_peak,
+    )
+
+
+def test_a_docking_run_over_the_link_docks_like_the_embedded_one(tmp_path, embedded):
+    run = Over(tmp_path)
+    try:
+        records = run.run(TICKS)
+        status = run.remote.status()
+        counts = run.finish()
+    finally:
+        run.kill()
+    _docked_like(counts, embedded)
+    assert status.kind == "udp" and status.fault is None and status.rtt_p99_ms > 0
+    assert not [f for f in run.loop.faults if f.startswith("link_")]
+    # nothing dropped but a command that came after the next State (late, on a loaded machine)
+    assert counts["timeouts"] == 0 and set(counts["dropped"]) <= {"stale"}
+    # the legs followed the references the upper computed (one period of link delay)
+    ref = np.array([r.leg_reference for r in records])
+    legs = np.array([r.leg_lengths for r in records])
+    assert np.abs(legs[2:] - ref[:-2]).max() < 2e-3
+
+
+@pytest.mark.parametrize(
+    "impairment",
+    [dict(loss=0.01, jitter_ms=1.0), dict(loss=0.10, jitter_ms=1.0)],
+    ids=["1pct-loss-1ms-jitter", "10pct-loss"],
+)
+def test_through_the_proxy_it_docks_or_holds_safely(tmp_path, embedded, impairment):
+    run = Over(tmp_path, **impairment)
+    try:
+        run.run(TICKS)
+        status = run.remote.status()
+        counts = run.finish()
+    finally:
+        run.kill()
+    assert counts["dropped"].get("crc", 0) == 0  # no corruption asked for, none seen
+    if impairment["loss"] <= 0.01:
+        _docked_like(counts, embedded)
+    elif counts["phase"] != "docked":  # 10 %: a hold is safe; a fault says why
+        assert status.fault is not None or counts["holds"] > 0, counts["line"]
+        assert counts["peak_contact_n"] < 200.0  # never a rigid collision
+    assert counts["missed"] > 0 and counts["received"] > counts["applied"]
+
+
+def test_a_200_ms_outage_holds_both_sides_and_the_operator_resumes_from_the_measured_pose(
+    tmp_path,
+):
+    run = Over(tmp_path, scenario="docking", loss=0.0)
+    seen = {}
+
+    def outage(loop):
+        now = time.monotonic_ns()
+        if loop.t >= 1.5 and "stopped" not in seen:
+            seen["before"] = list(loop.faults)
+            run.proxy.pause()  # the proxy drops nothing: it stops; datagrams wait, then go stale
+            seen["stopped"] = now
+        if "stopped" in seen and "resumed" not in seen and now - seen["stopped"] > 200e6:
+            run.proxy.resume()
+            seen["resumed"] = now
+        if (
+            "stopped" in seen
+            and "fault" not in seen
+            and any(f.startswith("link_") for f in loop.faults)
+        ):
+            seen["fault"] = (now, run.remote.rules.last_state_ns)
+
+    try:
+        records = run.run(round(2.3 / CONFIG.control_dt), outage)
+        assert "fault" in seen and "resumed" in seen
+        assert seen["before"] == [], "the link faulted before the outage (machine load?)"
+        fault_ns, last_state_ns = seen["fault"]
+        # the upper computer held within 3 periods of its last State (+ one exchange's wait)
+        assert fault_ns - last_state_ns <= (3 + 1.5) * 5e6 + 2e6
+        lower_state = run.remote.rules.newest
+        assert lower_state.fault_bits & Fault.LINK_TIMEOUT  # the lower computer held too
+        held = _ticks(run.loop, 40)  # both sides hold; wait for rest
+        deadline = time.monotonic() + 5.0
+        while not run.loop.at_rest() and time.monotonic() < deadline:
+            held += _ticks(run.loop, 10)
+        run.loop.clear_estop()  # the operator: clear and re-arm, from the measured pose
+        measured = run.loop.measured.leg_lengths.copy()
+        resumed = run.run(200)
+        counts = run.finish()
+    finally:
+        run.kill()
+    drives = [run.remote.measure().drive]
+    assert drives[-1] == "run" and run.remote.status().fault is None
+    ref = np.array([r.leg_reference for r in resumed])
+    assert np.abs(ref[0] - measured).max() < 1e-3  # resumed where the robot was: no jump
+    assert np.abs(np.diff(ref, axis=0)).max() < 2e-4  # and smoothly (0.2 mm per period)
+    assert counts["timeouts"] >= 1 and counts["holds"] >= 1
+    assert counts["dropped"].get("stale", 0) > 0  # the commands queued in the outage
+    held_ref = np.array([r.leg_reference for r in records[-5:] + held])
+    assert np.abs(np.diff(held_ref, axis=0)).max() < 2e-4  # held without a jump
+
+
+def test_a_restarted_lower_sim_is_detected_by_its_session_id(tmp_path):
+    config = LoopConfig(scenario="hold")
+    run = Over(tmp_path, scenario="hold", config=config)
+    try:
+        run.run(100)
+        first = run.remote.rules.newest.session
+        run.lower.stop()
+        run.lower = LowerSimChild(run.lower_port, run.upper_port, tmp_path / "audit2", "hold")
+        _ticks(run.loop, 100)
+        counts = run.remote.counts()
+        assert counts.lower_restarts == 1
+        assert run.remote.rules.newest.session != first
+        assert run.remote.measure().drive == "init"  # the new one waits for an explicit arm
+        assert any(f.startswith("link_") for f in run.loop.faults)
+        run.loop.clear_estop()
+        run.run(60)
+        assert run.remote.measure().drive == "run"
+        run.finish()
+    finally:
+        run.kill()
