@@ -84,27 +84,61 @@ def _cmd_console(args: argparse.Namespace) -> int:
         print(f"refused: {exc}", file=sys.stderr)
         return 2
     config = _loop_config(args)
+    robot = _robot(args)
+    if robot is None:
+        return 2
     cls = runtime_class(args)
-    factory = session_runtime_factory(lambda: cls(config, speed=args.speed), options)
+    if robot.over_link:  # the loop's thread drives the link (the runtime's own process: later)
+        from app.runtime import Runtime
+
+        factory = session_runtime_factory(lambda: Runtime(config, robot=robot), options)
+    else:
+        factory = session_runtime_factory(lambda: cls(config, speed=args.speed), options)
     if args.replay or args.compare:
         from app.sessions.replay_start import replay_factory
 
         factory = replay_factory(args.replay, args.compare)
         if factory is None:
             return 2
-    run_console(
-        args.host,
-        args.port,
-        token,
-        factory,
-        preset_dir=args.preset_dir,
-        record_dir=args.record_dir,
-    )
+    from app.link.errors import LinkError
+
+    try:
+        run_console(
+            args.host,
+            args.port,
+            token,
+            factory,
+            preset_dir=args.preset_dir,
+            record_dir=args.record_dir,
+        )
+    except LinkError as exc:  # --robot udp and no lower computer answering
+        print(f"stewart-dock console: {exc}", file=sys.stderr)
+        return 2
     # the console, its loop (and its process) and the server are stopped: end here, without
     # the interpreter's final collection of a large heap (seconds on a loaded machine)
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)
+
+
+def _robot(args: argparse.Namespace):
+    """The console's --robot options checked together (None, with the reason on stderr)."""
+    from app.link.errors import LinkConfigError
+    from app.link.robot_options import robot_options
+
+    try:
+        robot = robot_options(args)
+    except LinkConfigError as exc:
+        print(f"stewart-dock console: {exc}", file=sys.stderr)
+        return None
+    if robot.over_link and args.speed != 1.0:
+        print(
+            "stewart-dock console: --speed does not apply with --robot udp: the lower "
+            "computer's clock paces the loop",
+            file=sys.stderr,
+        )
+        return None
+    return robot
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -214,6 +248,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     p.add_argument("--speed", type=float, default=1.0, help="sim speed x real time")
     _add_run_options(p)
     add_session_options(p)
+    from app.link.robot_options import add_robot_options
+
+    add_robot_options(p)  # --robot sim|udp --lower HOST:PORT --listen HOST:PORT
     p.add_argument("--preset-dir", default="presets", help="folder of the console's presets")
     p.add_argument("--record-dir", default="recordings", help="folder of Record in the console")
     p.add_argument("--replay", default=None, metavar="PATH.mcap", help="play a recording")

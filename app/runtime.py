@@ -78,6 +78,9 @@ def loop_params(loop: DockingLoop) -> tuple[tuple[str, object], ...]:
     return tuple(items.items())
 
 
+ZERO6_NAN = (math.nan,) * 6  # what a lower computer across the link does not report
+
+
 def snapshot_of(
     loop: DockingLoop, stats: PacingStats | None = None, heartbeat: int = 0, recording: tuple = ()
 ) -> Snapshot:
@@ -126,7 +129,7 @@ def snapshot_of(
             tracking_error=_t6(r.face_reference - r.face_actual),
             sliding=_t6(r.sliding),
             inertia_estimate=_t6(r.inertia_estimate),
-            inertia_true=_t6(r.inertia_true),
+            inertia_true=_t6(r.inertia_true) if r.inertia_true is not None else ZERO6_NAN,
             contact_force_max=float(r.contact_force_max),
             pin_depths=_t6(r.pin_depths),
         )
@@ -147,8 +150,13 @@ class Runtime:
         speed: float = 1.0,
         run: bool = False,
         policy: SupervisorPolicy | None = None,
+        robot=None,
     ):
         self.config = config or LoopConfig()
+        # --robot udp (app.link.robot_options.RobotOptions): the loop drives a lower computer
+        # across the link, paced by its States (app/link/link_pacer.py); None: the embedded one
+        self.robot = robot
+        self._lower = None
         # a stalled thread stalls its whole process (the console too): a long hang time, so
         # load alone never latches the in-process loop down
         self.policy = policy or SupervisorPolicy(hang_after_s=THREAD_HANG_AFTER_S)
@@ -164,9 +172,19 @@ class Runtime:
             self.submit(Command.make("run"))
 
     def _new_loop(self) -> None:
-        self.loop = DockingLoop(self.config)
+        from app.link.remote_lower import lower_for
+
+        if self._lower is not None:
+            self._lower.close()
+        self._lower = lower_for(self.robot, self.config)  # None: the embedded simulation
+        self.loop = DockingLoop(self.config, lower=self._lower)
         self.session.attach(self.loop)
-        self._pacer = Pacer(self.config.control_dt, speed=self.speed)
+        if self._lower is not None:
+            from app.link.link_pacer import LinkPacer
+
+            self._pacer = LinkPacer(self._lower, self.config.control_dt)
+        else:
+            self._pacer = Pacer(self.config.control_dt, speed=self.speed)
         self._beat = 0
         self._watchdog = Watchdog()
         self._latest = snapshot_of(self.loop)
@@ -233,6 +251,8 @@ class Runtime:
         if not self._verdict.health.down:
             self._verdict.set("stopped")
         self.session.close()  # a recording ends finished, also one never started as a thread
+        if self._lower is not None:
+            self._lower.close()
 
     def restart(self) -> None:
         """A clean loop (new plant and controllers, paused) after the old one died or hung.

@@ -218,6 +218,23 @@ class RemoteLower:
             return  # no State in the last period: the next period tries again
         self._auto_arm = False
 
+    def wait_unanswered(self, timeout: float) -> bool:
+        """Block up to ``timeout`` [s] until a State no Command has answered yet is the
+        newest (the moment to tick, so the answer reaches the lower computer well inside its
+        period); True if there is one. A loop paced by this never runs ahead of its lower
+        computer, and a paused one (the keeper answering) cycles once per ``timeout``."""
+        deadline = time.monotonic() + timeout
+        while True:
+            with self._lock:
+                self.link.poll()
+                newest = self.rules.newest
+                if newest is not None and newest.sequence > self.rules.answered:
+                    return True
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            self.link.transport.wait(min(left, self._period_ns * 1e-9 / 4))
+
     def configure(self, motion=None, arsmc=None, inverse_dynamics=None, position=None) -> None:
         """Refused (RemoteLowerError) unless it changes nothing: ``motion`` None or the
         servo this side was told the lower computer runs (:attr:`motion`), no parameters."""

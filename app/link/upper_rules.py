@@ -282,6 +282,11 @@ class UpperRules:
         return self._newest
 
     @property
+    def answered(self) -> int:
+        """The sequence of the newest State a Command answered (0: none yet)."""
+        return self._answered
+
+    @property
     def last_state_ns(self) -> int | None:
         """When the newest State was received [ns, the caller's clock]."""
         return self._rx_ns
