@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[3]
 # peak contact ~61 N. Not shorter: the link's one period of transport delay (the command
 # answering State k drives period k+1) destabilises a faster insertion's force loop: with a
 # 4 s insertion the embedded run docks at 61 N, the same run one period late collides
-# rigidly at ~250 N (docs/protocol.md, "Latency")
+# rigidly at ~250 N (docs/lower_sim.md, "Latency"; stewart-dock bench link_latency_docking)
 SHORT_DOCKING = (("wait", 0.2), ("approach_time", 1.0), ("insert_time", 8.0), ("tail", 0.3))
 SHORT_DOCKING_S = 9.5
 MISALIGNMENT = "2,-1,0.3,0,0.2"
