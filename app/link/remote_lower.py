@@ -283,14 +283,27 @@ class RemoteLower:
             self._auto_arm = False
 
     def clear(self) -> None:
-        """Release the lower computer's latched E-stop (or drive fault) into HOLD; the link
-        holds until :meth:`arm`."""
+        """Release the lower computer's latched E-stop (or drive fault) into HOLD: HOLD +
+        CLEAR_ESTOP answers each State until one reports the lower computer out of ESTOP
+        (within 10 periods, else RemoteLowerError); the link then holds until :meth:`arm`."""
         with self._lock:
-            self.rules.clear_estop()
-            self.rules.disarm()
+            rules = self.rules
+            rules.clear_estop()
+            rules.disarm()
             self._injection_refused = False
             self._fk_failed = False
             self._auto_arm = False
+            period = rules.config.period
+            deadline = self._clock() + round(10 * period * 1e9)
+            state = rules.newest
+            while state is not None and state.drive_state is DriveState.ESTOP:
+                if self._clock() > deadline:
+                    raise RemoteLowerError("the lower computer did not release its E-stop")
+                data = rules.command(self._clock(), state.leg_length, ZERO6, ZERO6)
+                if data is not None:
+                    self.link.transport.send(data)
+                state = self.link.wait_state(period)
+            self._last_period_ns = self._clock()
 
     @property
     def fault(self) -> str | None:

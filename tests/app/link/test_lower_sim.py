@@ -231,3 +231,23 @@ def test_a_restarted_lower_sim_is_detected_by_its_session_id(tmp_path):
         run.finish()
     finally:
         run.kill()
+
+
+def test_an_estop_over_the_link_stops_lower_sim_and_the_operators_clear_rearms_it(tmp_path):
+    config = LoopConfig(scenario="hold")
+    run = Over(tmp_path, scenario="hold", config=config)
+    try:
+        run.run(60)
+        assert run.remote.measure().drive == "run"
+        run.loop.submit(Command.make("estop"))
+        _ticks(run.loop, 3)
+        assert run.remote.measure().drive == "estop" and run.loop.run_state == "estop"
+        _ticks(run.loop, 40)
+        run.loop.clear_estop()  # HOLD + CLEAR_ESTOP, then ARM from the measured pose
+        assert run.remote.measure().drive == "hold"
+        run.run(60)
+        assert run.remote.measure().drive == "run" and run.remote.status().fault is None
+        counts = run.finish()
+    finally:
+        run.kill()
+    assert counts["line"].count("E-stops 1")

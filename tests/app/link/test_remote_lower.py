@@ -150,3 +150,19 @@ def test_no_lower_computer_is_a_clear_error():
             RemoteLower(UdpLowerComputer(transport, rules), GEOMETRY, connect_timeout=0.2)
     finally:
         silent.close()
+
+
+def test_an_estop_latches_at_once_and_clear_then_arm_resumes_from_the_measured_pose(pair):
+    lower, remote = pair
+    _run(remote, HOME, 5)
+    m = remote.period(LegCommand(HOME, ZERO, ZERO, mode="estop"), None)
+    m = remote.period(LegCommand(HOME, ZERO, ZERO, mode="estop"), None)
+    assert m.drive == "estop" and lower.rules.drive_state is DriveState.ESTOP
+    with pytest.raises(RemoteLowerError, match="E-stop"):
+        remote.arm()  # refused while E-stopped
+    remote.clear()  # HOLD + CLEAR_ESTOP until the lower computer holds
+    assert remote.measure().drive == "hold"
+    remote.arm()
+    m = _run(remote, remote.measure().leg_lengths, 5)
+    assert m.drive == "run" and remote.status().fault is None
+    assert lower.violations == []
