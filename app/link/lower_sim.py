@@ -29,6 +29,7 @@ embedded one. SIGTERM or SIGINT end it, with a one-line summary of its counts.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import signal
 import sys
@@ -344,6 +345,10 @@ def run_from_args(args: argparse.Namespace) -> int:
     except LinkConfigError as exc:
         print(f"lower-sim: {exc}", file=sys.stderr)
         return 2
+    # the plant, Pinocchio and numba leave a large heap: moved out of the collector's reach,
+    # so that a full collection cannot stall a period (a servo loop allocates little)
+    gc.collect()
+    gc.freeze()
     scheduling = set_realtime(args.rt_priority)
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():

@@ -152,6 +152,9 @@ def test_through_the_proxy_it_docks_or_holds_safely(tmp_path, embedded, impairme
         run.kill()
     assert counts["dropped"].get("crc", 0) == 0  # no corruption asked for, none seen
     if impairment["loss"] <= 0.01:
+        # (a link fault here, e.g. link_link_timeout with lower-sim's boundaries skipped, is
+        # the machine starving a real-time process: see counts["line"] and the faults)
+        assert counts["phase"] == "docked", (counts["line"], run.loop.faults, status)
         _docked_like(counts, embedded)
     elif counts["phase"] != "docked":  # 10 %: a hold is safe; a fault says why
         assert status.fault is not None or counts["holds"] > 0, counts["line"]
