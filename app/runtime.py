@@ -181,6 +181,9 @@ class Runtime:
         self.session.attach(self.loop)
         if self._lower is not None:
             from app.link.link_pacer import LinkPacer
+            from app.link.realtime import freeze_heap
+
+            freeze_heap()  # a full collection would stall the loop past the link's watchdog
 
             self._pacer = LinkPacer(self._lower, self.config.control_dt)
         else:

@@ -53,6 +53,10 @@ def simulate(
     )
     lower = lower_for(robot, cfg)  # None: the embedded simulation
     loop = DockingLoop(cfg, lower=lower)
+    if lower is not None:  # a full collection of the heap would stall past the link's watchdog
+        from app.link.realtime import freeze_heap
+
+        freeze_heap()
     docked_at: list[float] = []
     collided_at: list[float] = []
 

@@ -29,7 +29,6 @@ embedded one. SIGTERM or SIGINT end it, with a one-line summary of its counts.
 from __future__ import annotations
 
 import argparse
-import gc
 import json
 import signal
 import sys
@@ -52,7 +51,7 @@ from app.link.lower_rules import (
     check_address,
 )
 from app.link.protocol import DriveState, Mode, encode_command, new_session_id
-from app.link.realtime import set_realtime
+from app.link.realtime import freeze_heap, set_realtime
 from app.link.robot_options import address
 from app.link.udp import UdpTransport, is_loopback
 
@@ -345,10 +344,7 @@ def run_from_args(args: argparse.Namespace) -> int:
     except LinkConfigError as exc:
         print(f"lower-sim: {exc}", file=sys.stderr)
         return 2
-    # the plant, Pinocchio and numba leave a large heap: moved out of the collector's reach,
-    # so that a full collection cannot stall a period (a servo loop allocates little)
-    gc.collect()
-    gc.freeze()
+    freeze_heap()  # the plant's, Pinocchio's and numba's objects: no full collection stalls it
     scheduling = set_realtime(args.rt_priority)
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():

@@ -10,6 +10,7 @@ to the threads it starts afterwards.
 from __future__ import annotations
 
 import contextlib
+import gc
 import os
 
 
@@ -41,3 +42,12 @@ def realtime(priority: int):
         if before is not None:
             with contextlib.suppress(OSError):
                 os.sched_setscheduler(0, before[0], before[1])
+
+
+def freeze_heap() -> None:
+    """Collect once, then move every object alive now out of the garbage collector's reach
+    (``gc.freeze``): a full collection of a large heap (Pinocchio, numba, a console) stalls
+    the thread for tens of milliseconds, past the link's 15 ms watchdog; what a running loop
+    allocates afterwards is still collected. Call it once its long-lived objects exist."""
+    gc.collect()
+    gc.freeze()

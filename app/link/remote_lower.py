@@ -104,6 +104,7 @@ class RemoteLower:
         self._fk_failed = False
         self._injection_refused = False
         self._auto_arm = True  # the next RUN period arms (a run's first one, after a pause)
+        self._armed_once = False
         self._last_period_ns = 0
         self._closed = threading.Event()
         self._keeper = threading.Thread(target=self._keep, name="link-keeper", daemon=True)
@@ -207,8 +208,12 @@ class RemoteLower:
         return state
 
     def _try_arm(self) -> None:
+        """The automatic arm of a run's first RUN period (and after a pause). A link fault
+        latched before the first arm (the watchdog tripping while the loop was still being
+        built: the lower computer, in INIT, never moved) is cleared by it; after that only
+        the operator's :meth:`arm` clears one."""
         newest = self.rules.newest
-        if self.rules.fault is not None or newest is None:
+        if newest is None or (self.rules.fault is not None and self._armed_once):
             return
         if newest.drive_state is DriveState.ESTOP:
             return
@@ -217,6 +222,7 @@ class RemoteLower:
         except LinkError:
             return  # no State in the last period: the next period tries again
         self._auto_arm = False
+        self._armed_once = True
 
     def wait_unanswered(self, timeout: float) -> bool:
         """Block up to ``timeout`` [s] until a State no Command has answered yet is the
@@ -281,6 +287,7 @@ class RemoteLower:
             except LinkError as exc:
                 raise RemoteLowerError(str(exc)) from None
             self._auto_arm = False
+            self._armed_once = True
 
     def clear(self) -> None:
         """Release the lower computer's latched E-stop (or drive fault) into HOLD: HOLD +

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from app.link.protocol import Fault
-from app.link.realtime import realtime
+from app.link.realtime import freeze_heap, realtime
 from app.link.remote_lower import RemoteLower
 from app.loop import DockingLoop, LoopConfig
 from app.messages import Command
@@ -89,6 +89,7 @@ class Over:
         )
         self.sent = recording(self.remote)
         self.loop = DockingLoop(config, lower=self.remote)
+        freeze_heap()  # as the experiments and the runtime do over the link
 
     def run(self, n, on_tick=None):
         self.loop.submit(Command.make("run"))

@@ -166,3 +166,19 @@ def test_an_estop_latches_at_once_and_clear_then_arm_resumes_from_the_measured_p
     m = _run(remote, remote.measure().leg_lengths, 5)
     assert m.drive == "run" and remote.status().fault is None
     assert lower.violations == []
+
+
+def _trip(remote):
+    with remote._lock:  # (the keeper thread uses the rules too)
+        remote.rules.poll(remote.rules.last_state_ns + 10**9)
+
+
+def test_a_watchdog_trip_before_the_first_arm_is_cleared_by_it(pair):
+    _, remote = pair
+    _trip(remote)  # as if the loop had taken a second to build
+    assert remote.rules.fault == "link_timeout"
+    m = _run(remote, HOME, 10)
+    assert m.drive == "run" and remote.status().fault is None
+    _trip(remote)  # once armed, a trip latches until the operator re-arms
+    m = _run(remote, HOME, 10)
+    assert m.drive == "hold" and remote.status().fault == "link_timeout"
