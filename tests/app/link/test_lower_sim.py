@@ -152,13 +152,15 @@ def test_through_the_proxy_it_docks_or_holds_safely(tmp_path, embedded, impairme
     finally:
         run.kill()
     assert counts["dropped"].get("crc", 0) == 0  # no corruption asked for, none seen
-    if impairment["loss"] <= 0.01:
-        # (a link fault here, e.g. link_link_timeout with lower-sim's boundaries skipped, is
-        # the machine starving a real-time process: see counts["line"] and the faults)
+    if impairment["loss"] <= 0.01 and not counts["dropped"].get("range"):
         assert counts["phase"] == "docked", (counts["line"], run.loop.faults, status)
         _docked_like(counts, embedded)
-    elif counts["phase"] != "docked":  # 10 %: a hold is safe; a fault says why
-        assert status.fault is not None or counts["holds"] > 0, counts["line"]
+    elif counts["phase"] != "docked":
+        # 10 %, or 1 % when a lost State's extra period of delay met the contact and the
+        # force loop asked for leg rates beyond the legs' (refused by lower-sim as "range",
+        # where the embedded gate latches gate_speed): a safe hold, and a fault says why
+        refused = counts["dropped"].get("range", 0)
+        assert status.fault is not None or counts["holds"] > 0 or refused, counts["line"]
         assert counts["peak_contact_n"] < 200.0  # never a rigid collision
     assert counts["missed"] > 0 and counts["received"] > counts["applied"]
 

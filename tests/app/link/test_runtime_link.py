@@ -47,7 +47,8 @@ def test_the_runtime_runs_at_the_lower_computers_pace_and_a_pause_holds_it(tmp_p
         rt.submit(Command.make("run"))
         time.sleep(0.5)
         assert rt.loop.t > paused_at + 0.3
-        assert rt.loop.lower.measure().drive == "run"
+        why = (rt.loop.faults, rt.loop.lower.status(), rt.loop.lower.counts())
+        assert rt.loop.lower.measure().drive == "run", why
         status = rt.loop.lower.status()
         assert status.kind == "udp" and status.fault is None
         assert not [f for f in rt.loop.faults if f.startswith("link_")]
