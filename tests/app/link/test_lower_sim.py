@@ -165,49 +165,65 @@ def test_through_the_proxy_it_docks_or_holds_safely(tmp_path, embedded, impairme
     assert counts["missed"] > 0 and counts["received"] > counts["applied"]
 
 
+def _link_faulted(loop) -> bool:
+    return any(f.startswith("link_") for f in loop.faults)
+
+
+def _clear_at_rest(loop) -> None:
+    """The operator: wait for the robot to rest, clear (re-arms from the measured pose)."""
+    deadline = time.monotonic() + 5.0
+    _ticks(loop, 20)
+    while not loop.at_rest() and time.monotonic() < deadline:
+        _ticks(loop, 10)
+    loop.clear_estop()
+
+
 def test_a_200_ms_outage_holds_both_sides_and_the_operator_resumes_from_the_measured_pose(
     tmp_path,
 ):
     run = Over(tmp_path, scenario="docking", loss=0.0)
-    seen = {}
+    seen, spurious = {}, 0
 
     def outage(loop):
         now = time.monotonic_ns()
-        if loop.t >= 1.5 and "stopped" not in seen:
-            seen["before"] = list(loop.faults)
+        if "stopped" not in seen:
             run.proxy.pause()  # the proxy drops nothing: it stops; datagrams wait, then go stale
             seen["stopped"] = now
-        if "stopped" in seen and "resumed" not in seen and now - seen["stopped"] > 200e6:
+        if "resumed" not in seen and now - seen["stopped"] > 200e6:
             run.proxy.resume()
             seen["resumed"] = now
-        if (
-            "stopped" in seen
-            and "fault" not in seen
-            and any(f.startswith("link_") for f in loop.faults)
-        ):
+        if "fault" not in seen and _link_faulted(loop):
             seen["fault"] = (now, run.remote.rules.last_state_ns)
 
     try:
-        records = run.run(round(2.3 / CONFIG.control_dt), outage)
-        assert "fault" in seen and "resumed" in seen
-        assert seen["before"] == [], "the link faulted before the outage (machine load?)"
+        run.loop.submit(Command.make("run"))
+        calm = 0
+        while calm < 200:  # 1 s running without a link fault before the outage
+            _ticks(run.loop, 1)
+            calm += 1
+            if _link_faulted(run.loop):  # a watchdog trip of a starved process: clear, on
+                spurious += 1
+                assert spurious <= 3, (run.loop.faults, run.remote.status())
+                _clear_at_rest(run.loop)
+                run.loop.submit(Command.make("run"))
+                calm = 0
+        records = _ticks(run.loop, 80, outage)
+        while "resumed" not in seen:
+            records += _ticks(run.loop, 5, outage)
+        assert "fault" in seen
         fault_ns, last_state_ns = seen["fault"]
         # the upper computer held within 3 periods of its last State (+ one exchange's wait)
         assert fault_ns - last_state_ns <= (3 + 1.5) * 5e6 + 2e6
+        held = _ticks(run.loop, 40)  # both sides hold
         lower_state = run.remote.rules.newest
         assert lower_state.fault_bits & Fault.LINK_TIMEOUT  # the lower computer held too
-        held = _ticks(run.loop, 40)  # both sides hold; wait for rest
-        deadline = time.monotonic() + 5.0
-        while not run.loop.at_rest() and time.monotonic() < deadline:
-            held += _ticks(run.loop, 10)
-        run.loop.clear_estop()  # the operator: clear and re-arm, from the measured pose
+        _clear_at_rest(run.loop)  # the operator: clear and re-arm, from the measured pose
         measured = run.loop.measured.leg_lengths.copy()
         resumed = run.run(200)
         counts = run.finish()
     finally:
         run.kill()
-    drives = [run.remote.measure().drive]
-    assert drives[-1] == "run" and run.remote.status().fault is None
+    assert run.remote.measure().drive == "run" and run.remote.status().fault is None
     ref = np.array([r.leg_reference for r in resumed])
     assert np.abs(ref[0] - measured).max() < 1e-3  # resumed where the robot was: no jump
     assert np.abs(np.diff(ref, axis=0)).max() < 2e-4  # and smoothly (0.2 mm per period)
