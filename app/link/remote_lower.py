@@ -105,6 +105,7 @@ class RemoteLower:
         self._injection_refused = False
         self._auto_arm = True  # the next RUN period arms (a run's first one, after a pause)
         self._armed_once = False
+        self.periods = 0  # calls of period() [-]
         self._last_period_ns = 0
         self._closed = threading.Event()
         self._keeper = threading.Thread(target=self._keep, name="link-keeper", daemon=True)
@@ -147,16 +148,26 @@ class RemoteLower:
             with self._lock:
                 if self._clock() - self._last_period_ns < KEEPER_AFTER * self._period_ns:
                     continue
-                self.link.poll()
-                state = self.rules.newest
-                if state is None:
-                    continue
-                if self.rules.armed:  # the loop stopped calling: hold, re-arm on its return
-                    self.rules.disarm()
-                    self._auto_arm = self.rules.fault is None
-                data = self.rules.command(self._clock(), state.leg_length, ZERO6, ZERO6)
-                if data is not None:
-                    self.link.transport.send(data)
+                self._hold_idle()
+
+    def idle(self) -> None:
+        """The loop is not running periods (paused): hold now, answering the newest State
+        with HOLD; its next RUN period re-arms from the measured pose (a runtime's pacer
+        calls this at once, the keeper only after 16 silent periods)."""
+        with self._lock:
+            self._hold_idle()
+
+    def _hold_idle(self) -> None:
+        self.link.poll()
+        state = self.rules.newest
+        if state is None:
+            return
+        if self.rules.armed:  # the loop stopped calling: hold, re-arm on its return
+            self.rules.disarm()
+            self._auto_arm = self.rules.fault is None
+        data = self.rules.command(self._clock(), state.leg_length, ZERO6, ZERO6)
+        if data is not None:
+            self.link.transport.send(data)
 
     def _wait_first(self, timeout: float) -> State | None:
         deadline = time.monotonic() + timeout
@@ -191,6 +202,7 @@ class RemoteLower:
                 self._try_arm()
             before = rules.newest
             state = self.link.exchange(command)
+            self.periods += 1
             if state is before:  # lost or late: wait for it (a tick is one new measurement)
                 state = self._wait_new(before)
             self._last_period_ns = self._clock()
