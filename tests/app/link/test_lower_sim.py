@@ -127,6 +127,7 @@ def test_a_docking_run_over_the_link_docks_like_the_embedded_one(tmp_path, embed
         counts = run.finish()
     finally:
         run.kill()
+    assert counts["phase"] == "docked", (counts["line"], run.loop.faults, status)
     _docked_like(counts, embedded)
     assert status.kind == "udp" and status.fault is None and status.rtt_p99_ms > 0
     assert not [f for f in run.loop.faults if f.startswith("link_")]
