@@ -7,6 +7,7 @@
 - ``bench NAME``: one of the benchmarks under benchmarks/.
 - ``assets``: regenerate the URDF and meshes in assets/.
 - ``link-proxy``: a loopback UDP impairment proxy for the upper/lower link (docs/protocol.md).
+- ``lower-sim``: the simulated robot as a lower computer behind the link (app/link/lower_sim.py).
 """
 
 from __future__ import annotations
@@ -83,27 +84,61 @@ def _cmd_console(args: argparse.Namespace) -> int:
         print(f"refused: {exc}", file=sys.stderr)
         return 2
     config = _loop_config(args)
+    robot = _robot(args)
+    if robot is None:
+        return 2
     cls = runtime_class(args)
-    factory = session_runtime_factory(lambda: cls(config, speed=args.speed), options)
+    if robot.over_link:  # the loop's thread drives the link (the runtime's own process: later)
+        from app.runtime import Runtime
+
+        factory = session_runtime_factory(lambda: Runtime(config, robot=robot), options)
+    else:
+        factory = session_runtime_factory(lambda: cls(config, speed=args.speed), options)
     if args.replay or args.compare:
         from app.sessions.replay_start import replay_factory
 
         factory = replay_factory(args.replay, args.compare)
         if factory is None:
             return 2
-    run_console(
-        args.host,
-        args.port,
-        token,
-        factory,
-        preset_dir=args.preset_dir,
-        record_dir=args.record_dir,
-    )
+    from app.link.errors import LinkError
+
+    try:
+        run_console(
+            args.host,
+            args.port,
+            token,
+            factory,
+            preset_dir=args.preset_dir,
+            record_dir=args.record_dir,
+        )
+    except LinkError as exc:  # --robot udp and no lower computer answering
+        print(f"stewart-dock console: {exc}", file=sys.stderr)
+        return 2
     # the console, its loop (and its process) and the server are stopped: end here, without
     # the interpreter's final collection of a large heap (seconds on a loaded machine)
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)
+
+
+def _robot(args: argparse.Namespace):
+    """The console's --robot options checked together (None, with the reason on stderr)."""
+    from app.link.errors import LinkConfigError
+    from app.link.robot_options import robot_options
+
+    try:
+        robot = robot_options(args)
+    except LinkConfigError as exc:
+        print(f"stewart-dock console: {exc}", file=sys.stderr)
+        return None
+    if robot.over_link and args.speed != 1.0:
+        print(
+            "stewart-dock console: --speed does not apply with --robot udp: the lower "
+            "computer's clock paces the loop",
+            file=sys.stderr,
+        )
+        return None
+    return robot
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -159,6 +194,14 @@ def _add_link_proxy(sub, handlers: dict[str, Callable]) -> None:
     handlers["link-proxy"] = proxy.run_from_args
 
 
+def _add_lower_sim(sub, handlers: dict[str, Callable]) -> None:
+    from app.link import lower_sim
+
+    p = sub.add_parser("lower-sim", help="the simulated robot as a lower computer over UDP")
+    lower_sim.add_arguments(p)
+    handlers["lower-sim"] = lower_sim.run_from_args
+
+
 def _add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
     if scenario:
         p.add_argument(
@@ -205,6 +248,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     p.add_argument("--speed", type=float, default=1.0, help="sim speed x real time")
     _add_run_options(p)
     add_session_options(p)
+    from app.link.robot_options import add_robot_options
+
+    add_robot_options(p)  # --robot sim|udp --lower HOST:PORT --listen HOST:PORT
     p.add_argument("--preset-dir", default="presets", help="folder of the console's presets")
     p.add_argument("--record-dir", default="recordings", help="folder of Record in the console")
     p.add_argument("--replay", default=None, metavar="PATH.mcap", help="play a recording")
@@ -238,6 +284,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     sub.add_parser("assets", help="regenerate the URDF and meshes in assets/")
     handlers["assets"] = _cmd_assets
     _add_link_proxy(sub, handlers)
+    _add_lower_sim(sub, handlers)
     return parser, handlers
 
 
