@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from app.lower.interface import LinkStatus
+
 Vec6 = tuple[float, float, float, float, float, float]
 ZERO6: Vec6 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
@@ -103,3 +105,5 @@ class Snapshot:
     step_active: tuple | None = None
     # the loop owner's recording (app/sessions/loop_tap.py): path, duration_s, bytes, dropped
     recording: tuple[tuple[str, object], ...] = ()
+    # the loop's lower computer and its link (app/lower/interface.py: LowerComputer.status())
+    link: LinkStatus = field(default_factory=LinkStatus)

@@ -29,6 +29,7 @@ import time
 import numpy as np
 
 from app.loop import DockingLoop, LoopConfig
+from app.lower.interface import LinkStatus
 from app.messages import Command, Snapshot
 from app.pacing import Pacer, PacingStats
 from app.quaternions import rotation_wxyz
@@ -78,6 +79,13 @@ def loop_params(loop: DockingLoop) -> tuple[tuple[str, object], ...]:
     return tuple(items.items())
 
 
+def link_status(loop: DockingLoop) -> LinkStatus:
+    """The link to ``loop``'s lower computer (its ``status()``; the embedded simulation's,
+    kind "embedded" with zero counts, for a loop that has no separate lower computer)."""
+    lower = getattr(loop, "lower", None)
+    return lower.status() if lower is not None else LinkStatus()
+
+
 def snapshot_of(
     loop: DockingLoop, stats: PacingStats | None = None, heartbeat: int = 0, recording: tuple = ()
 ) -> Snapshot:
@@ -101,6 +109,7 @@ def snapshot_of(
         step_readouts=loop.step_watch.readouts,
         step_active=loop.step_watch.active,
         recording=recording,
+        link=link_status(loop),
     )
     if stats is not None:
         base.update(

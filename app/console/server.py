@@ -38,6 +38,7 @@ from app.console.access import (
 )
 from app.console.docking_view import DockingView
 from app.console.estop_key import install_estop_key
+from app.console.link_view import LinkLine
 from app.console.live_panel import LivePanel
 from app.console.loop_view import LoopView
 from app.console.panels import ControlPanel, client_name
@@ -126,6 +127,7 @@ class Console:
         gui = server.gui
         gui.configure_theme(control_width="large")
         self.status = StatusLine(gui)
+        self.link_line = LinkLine(gui)  # app/console/link_view.py: the lower computer's link
         install_estop_key(server)  # Esc presses E-STOP (app/console/estop_key.py)
         take = gui.add_button("Take control", hint="steer from this browser; the others watch")
         self.take_button = take
@@ -415,6 +417,7 @@ class Console:
             holder=client_name(self.lease.holder) or "",
         )
         self.live.update(snap)
+        self.link_line.update(None if self.replay is not None else snap.link)
         self.loop_view.update(self.guard.summary())
 
     def _sync_part(self, snap: Snapshot) -> None:

@@ -141,7 +141,8 @@ class LinkStatus:
     rtt_p50_ms, rtt_p99_ms: round-trip time percentiles [ms] (0 when embedded);
     sent, received: datagrams; late: late or missing periods; holds: holds entered by the
     link's rules; dropped: (reason, count) pairs of datagrams dropped; fault: the latched link
-    fault name (the loop latches it as ``link_<fault>``), None when none.
+    fault name (the loop latches it as ``link_<fault>``), None when none; lost: States that
+    never arrived (gaps in the lower computer's sequence numbers; the console's loss).
     """
 
     kind: str = "embedded"
@@ -151,6 +152,7 @@ class LinkStatus:
     sent: int = 0
     received: int = 0
     late: int = 0
+    lost: int = 0
     holds: int = 0
     dropped: tuple[tuple[str, int], ...] = ()
     fault: str | None = None
@@ -162,7 +164,7 @@ class LinkStatus:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise LowerError(f"{name} must be a finite number >= 0, got {value!r}")
-        for name in ("sent", "received", "late", "holds"):
+        for name in ("sent", "received", "late", "holds", "lost"):
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 0):
                 raise LowerError(f"{name} must be an integer >= 0, got {value!r}")
