@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.experiments.link_summary import combined_block, loop_link_block
 from app.experiments.recording import out_dir, run_loop, stack, write_json
 from app.experiments.tracking import inertia_at_bound_pct
 from app.loop import DockingLoop, LoopConfig
@@ -132,6 +133,7 @@ def simulate(
         "faults": list(loop.faults),
         "sim_time_s": float(stack(records, "t")[-1]),
         "wall_time_s": wall,
+        "link": loop_link_block(loop),
     }
 
 
@@ -146,6 +148,7 @@ def run(out: Path, seed: int = 0, progress: bool = True) -> dict:
         for variant in VARIANTS
     ]
     summary = {"seed": seed, "arsmc": arsmc.to_paper_units(), "runs": runs}
+    summary["link"] = combined_block(r["link"] for r in runs)
     markdown = table(runs, arsmc)
     (out / "adaptation.md").write_text(markdown)
     write_json(out / "summary.json", summary)

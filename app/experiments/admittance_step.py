@@ -105,6 +105,7 @@ def run(
             "settling_time_s": "s",
             "overshoot_pct": "% of final_value",
         },
+        "link": None,  # the law alone drives no lower computer (app/experiments/link_summary.py)
     }
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.experiments.link_summary import loop_link_block
 from app.experiments.recording import (
     out_dir,
     print_summary,
@@ -92,6 +93,7 @@ def simulate(
         "sim_time_s": float(t[-1]),
         "wall_time_s": wall,
         "sim_seconds_per_wall_second": float(t[-1] / wall) if wall > 0 else None,
+        "link": loop_link_block(loop),
     }
     columns = _columns(records, loop)
     return summary, columns, records, loop

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.experiments.link_summary import combined_block, loop_link_block
 from app.experiments.recording import (
     out_dir,
     print_summary,
@@ -123,12 +124,14 @@ def run(
                 "final_value": final * scale,
                 "final_unit": unit,
                 "measured_end_value": float(y[-1] * scale),
+                "link": loop_link_block(loop),
             }
             columns.setdefault("t [s]", t)
             columns[f"{name}_{order} [{unit}]"] = y * scale
             columns[f"alpha_{name}_{order}"] = stack(records, "alpha")[:, axis]
             curves[(name, order)] = (t, y * scale, final * scale, unit)
     runs = summary["runs"]
+    summary["link"] = combined_block(r["link"] for r in runs.values())
     for name, _, _ in CASES:
         frac, intg = runs[f"{name}_fractional"], runs[f"{name}_integer"]
         speed = _rate(intg["rise_time_s"], frac["rise_time_s"])

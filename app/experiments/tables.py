@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from app.experiments import response, tracking
+from app.experiments.link_summary import combined_block
 from app.experiments.recording import out_dir, print_summary, write_json
 
 PAPER_TABLE2 = {
@@ -82,6 +83,7 @@ def table2(
         "alpha_form": alpha_form,
         "mean": means,
         "paper": PAPER_TABLE2,
+        "link": combined_block(c["link"] for r in runs for c in r["runs"].values()),
     }
     rows = [
         ("Z translation, 20 N: response speed", "z_speed_improvement_pct"),
@@ -117,6 +119,7 @@ def table2(
 def table3(out: Path, seeds=(0, 1, 2, 3, 4), progress: bool = True) -> dict:
     out = out_dir(out)
     peaks: dict[str, list[float]] = {"inverse-dynamics": [], "arsmc": []}
+    links = []
     for controller in peaks:
         for seed in seeds:
             s = tracking.run(
@@ -126,6 +129,7 @@ def table3(out: Path, seeds=(0, 1, 2, 3, 4), progress: bool = True) -> dict:
                 progress=progress,
             )
             peaks[controller].append(s["peak_tracking_error_mm"])
+            links.append(s["link"])
     mean_id = float(np.mean(peaks["inverse-dynamics"]))
     mean_sm = float(np.mean(peaks["arsmc"]))
     reduction = 100.0 * (mean_sm - mean_id) / mean_id
@@ -135,6 +139,7 @@ def table3(out: Path, seeds=(0, 1, 2, 3, 4), progress: bool = True) -> dict:
         "mean_peak_tracking_error_mm": {"inverse-dynamics": mean_id, "arsmc": mean_sm},
         "reduction_pct": reduction,
         "paper": PAPER_TABLE3,
+        "link": combined_block(links),
     }
     lines = [
         f"| Table 3: peak tracking error (mean of {len(seeds)} seeds) | simulation | paper |",

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.experiments.link_summary import loop_link_block
 from app.experiments.recording import (
     out_dir,
     print_summary,
@@ -61,6 +62,7 @@ def simulate(controller: str, seed: int = 0, force: float = 20.0, progress: bool
         "faults": list(loop.faults),
         "sim_time_s": float(t[-1]),
         "wall_time_s": wall,
+        "link": loop_link_block(loop),
     }
     home_z = loop.cell.home_face_pose[2]
     columns = {

@@ -8,6 +8,8 @@ import pytest
 
 from app.cli import main
 from app.experiments import docking, tracking
+from app.experiments.link_summary import link_block
+from app.lower.interface import LinkStatus
 from app.world import Misalignment
 
 
@@ -48,6 +50,8 @@ def test_default_docking_docks_under_the_force_limit(tmp_path):
         "wall_time_s",
     ):
         assert key in data
+    assert data["link"] == link_block(LinkStatus())  # the embedded lower computer, no link
+    assert data["link"]["kind"] == "embedded" and data["link"]["dropped"] == {}
     with (tmp_path / "timeseries.csv").open() as fh:
         header = next(csv.reader(fh))
     assert header[0] == "t [s]" and "contact X [N]" in header and "alpha X" in header
@@ -100,6 +104,7 @@ def test_cli_admittance_step_writes_its_files(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["final_value"] == pytest.approx(20.0 / 8000.0)
     assert summary["overshoot_pct"] < 30.0
+    assert summary["link"] is None  # the law alone: no lower computer
 
 
 @pytest.mark.parametrize("damping", ["variable", "fixed"])
