@@ -249,6 +249,7 @@ class RemoteLower:
             sent=tr.sent,
             received=tr.received + tr.foreign,
             late=c.late,
+            lost=c.lost,
             holds=c.timeouts + c.lower_holds + c.lower_restarts,
             dropped=tuple(sorted(dropped.items())),
             fault=self.fault,
