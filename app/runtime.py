@@ -25,6 +25,7 @@ import signal
 import sys
 import threading
 import time
+import weakref
 
 import numpy as np
 
@@ -79,11 +80,29 @@ def loop_params(loop: DockingLoop) -> tuple[tuple[str, object], ...]:
     return tuple(items.items())
 
 
+# a UDP lower computer's status() takes ~0.3 ms (RTT percentiles over its window): asked at
+# most every LINK_REFRESH_TICKS ticks (0.1 s; the console shows it at 5 Hz), and at once when
+# the loop's faults change (a link fault latched) or its tick count goes back (a reset)
+LINK_REFRESH_TICKS = 20
+_link_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def link_status(loop: DockingLoop) -> LinkStatus:
-    """The link to ``loop``'s lower computer (its ``status()``; the embedded simulation's,
-    kind "embedded" with zero counts, for a loop that has no separate lower computer)."""
+    """The link to ``loop``'s lower computer (its ``status()``, refreshed every
+    LINK_REFRESH_TICKS ticks; the embedded simulation's, kind "embedded" with zero counts, for
+    a loop that has no separate lower computer)."""
     lower = getattr(loop, "lower", None)
-    return lower.status() if lower is not None else LinkStatus()
+    if lower is None:
+        return LinkStatus()
+    key = (loop.tick_count, tuple(loop.faults))
+    cached = _link_cache.get(loop)
+    if cached is not None:
+        (tick, faults), status = cached
+        if faults == key[1] and 0 <= key[0] - tick < LINK_REFRESH_TICKS:
+            return status
+    status = lower.status()
+    _link_cache[loop] = (key, status)
+    return status
 
 
 def snapshot_of(
