@@ -88,19 +88,15 @@ _link_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def link_status(loop: DockingLoop) -> LinkStatus:
-    """The link to ``loop``'s lower computer (its ``status()``, refreshed every
-    LINK_REFRESH_TICKS ticks; the embedded simulation's, kind "embedded" with zero counts, for
-    a loop that has no separate lower computer)."""
-    lower = getattr(loop, "lower", None)
-    if lower is None:
-        return LinkStatus()
+    """The link to ``loop``'s lower computer: its ``status()``, refreshed every
+    LINK_REFRESH_TICKS ticks (the embedded simulation's: kind "embedded", zero counts)."""
     key = (loop.tick_count, tuple(loop.faults))
     cached = _link_cache.get(loop)
     if cached is not None:
         (tick, faults), status = cached
         if faults == key[1] and 0 <= key[0] - tick < LINK_REFRESH_TICKS:
             return status
-    status = lower.status()
+    status = loop.lower.status()
     _link_cache[loop] = (key, status)
     return status
 

@@ -74,6 +74,37 @@ def test_snapshot_of_an_embedded_loop_reports_the_embedded_lower_computer():
     assert (link.sent, link.received, link.lost, link.late, link.holds) == (0, 0, 0, 0, 0)
 
 
+def test_the_lower_computer_is_asked_every_20_ticks_and_at_once_when_a_fault_latches(
+    monkeypatch,
+):
+    from app.loop import DockingLoop, LoopConfig
+    from app.messages import Command
+    from app.runtime import LINK_REFRESH_TICKS, link_status
+
+    loop = DockingLoop(LoopConfig(scenario="hold", sensor_noise=False))
+    calls = []
+    real = loop.lower.status
+    monkeypatch.setattr(loop.lower, "status", lambda: calls.append(1) or real())
+    asked = []  # the ticks at which link_status asked the lower computer
+
+    def snapshot_link():
+        before = len(calls)
+        status = link_status(loop)
+        if len(calls) > before:
+            asked.append(loop.tick_count)
+        return status
+
+    loop.submit(Command.make("run"))
+    for _ in range(2 * LINK_REFRESH_TICKS + 5):
+        loop.tick()
+        assert snapshot_link() == LinkStatus()
+    assert asked == [1, 1 + LINK_REFRESH_TICKS, 1 + 2 * LINK_REFRESH_TICKS]
+    loop.submit(Command.make("estop"))  # the faults change: asked in that tick
+    loop.tick()
+    snapshot_link()
+    assert asked[-1] == loop.tick_count == 2 * LINK_REFRESH_TICKS + 6
+
+
 @pytest.fixture(scope="module")
 def console():
     from app.console import build_console, make_server
