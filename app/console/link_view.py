@@ -6,10 +6,11 @@ rate, and at once when the faults change), from the snapshot's
 
 - the embedded simulation: "link: **embedded simulation** (lower computer in process)";
 - a UDP lower computer: its address, the round-trip time p50/p99 [ms], the loss (States
-  lost / States the lower computer sent, i.e. received + lost), the late periods, the holds
-  the link's rules entered, the datagrams dropped by reason; a latched link fault in bold
-  capitals. The loop latches that fault as ``link_<fault>`` among its own faults, so the status
-  line shows it as every other fault and Clear E-stop / Reset (lease holder only) clears it.
+  lost / (datagrams received + States lost): what the lower computer sent, as far as this
+  side can count it), the late periods, the holds the link's rules entered, the datagrams
+  dropped by reason; a latched link fault in bold capitals. The loop latches that fault as
+  ``link_<fault>`` among its own faults, so the status line shows it as every other fault and
+  Clear E-stop / Reset (lease holder only) clears it.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ REPLAY_TEXT = "link: none (replay of a recording)"
 
 
 def loss_fraction(link: LinkStatus) -> float:
-    """States lost / States the lower computer sent (received + lost) [-]; 0 before any."""
+    """States lost / (datagrams received + States lost) [-]; 0 before any."""
     sent_by_lower = link.received + link.lost
     return link.lost / sent_by_lower if sent_by_lower else 0.0
 
