@@ -70,9 +70,10 @@ def start_lower_sim(listen: int, peer: int, scenario: str, rt: int) -> subproces
     )
 
 
-def connect_upper(lower_port: int, listen_port: int, rtt_window: int, proc: subprocess.Popen):
-    """The upper end: RemoteLower on ``listen_port`` talking to ``lower_port``, keeping every
-    RTT sample of the run; waits for lower-sim's first State (it may be compiling)."""
+def connect_upper(lower_port: int, listen_port: int, proc: subprocess.Popen):
+    """The upper end: RemoteLower on ``listen_port`` talking to ``lower_port`` (the rules'
+    default RTT window: the loop asks ``status()`` every period, and its cost grows with the
+    window); waits for lower-sim's first State (it may be compiling)."""
     from app.link.protocol import new_session_id
     from app.link.remote_lower import RemoteLower, RemoteLowerError
     from app.link.udp import UdpTransport
@@ -84,9 +85,7 @@ def connect_upper(lower_port: int, listen_port: int, rtt_window: int, proc: subp
     deadline = time.monotonic() + CONNECT_TIMEOUT_S
     while True:
         transport = UdpTransport(listen, peer=lower)
-        rules = UpperRules(
-            UpperConfig(lower=lower, rtt_window=rtt_window), new_session_id(), time.monotonic_ns()
-        )
+        rules = UpperRules(UpperConfig(lower=lower), new_session_id(), time.monotonic_ns())
         try:
             return RemoteLower(UdpLowerComputer(transport, rules), StewartGeometry())
         except RemoteLowerError:
@@ -101,10 +100,30 @@ def connect_upper(lower_port: int, listen_port: int, rtt_window: int, proc: subp
             raise
 
 
+class RttLog:
+    """Every RTT sample of the run [us], taken as the rules take theirs (a State of the same
+    lower session whose ``applied_echo`` advanced): a wrapper of ``rules.receive``."""
+
+    def __init__(self, rules) -> None:
+        self.samples: list[int] = []
+        receive = rules.receive
+
+        def logged(data, source, now_ns):
+            before = rules.newest
+            reason = receive(data, source, now_ns)
+            new = rules.newest
+            if reason is None and before is not None and new.session == before.session:
+                if new.applied_echo > before.applied_echo:
+                    self.samples.append(new.rtt_us)
+            return reason
+
+        rules.receive = logged
+
+
 class Mark:
     """What the window's figures are differences of, at one instant."""
 
-    def __init__(self, loop, remote, lower_pid: int) -> None:
+    def __init__(self, loop, remote, lower_pid: int, rtt: RttLog) -> None:
         self.wall = time.perf_counter()
         self.cpu_upper = time.process_time()
         self.cpu_lower = cpu_seconds(lower_pid)
@@ -112,7 +131,7 @@ class Mark:
         self.counts = remote.counts()
         newest = remote.rules.newest
         self.missed = newest.missed if newest is not None else 0
-        self.rtt_n = len(self.counts.rtt_us)
+        self.rtt_n = len(rtt.samples)
         self.ticks = loop.tick_count
 
 
@@ -135,20 +154,20 @@ def main() -> None:
     proc = start_lower_sim(lower_port, upper_port, args.scenario, args.rt_priority)
     remote = None
     try:
-        window = int((args.warmup + args.duration) * 200 * 1.1) + 1000
-        remote = connect_upper(lower_port, upper_port, window, proc)
+        remote = connect_upper(lower_port, upper_port, proc)
+        rtt = RttLog(remote.rules)
         loop = DockingLoop(LoopConfig(scenario=args.scenario), lower=remote)
         loop.submit(Command.make("run"))
         t_end = time.perf_counter() + args.warmup
         while time.perf_counter() < t_end:
             loop.tick()
-        start = Mark(loop, remote, proc.pid)
+        start = Mark(loop, remote, proc.pid, rtt)
         tick_ms = []
         t_end = start.wall + args.duration
         while (now := time.perf_counter()) < t_end:
             loop.tick()
             tick_ms.append((time.perf_counter() - now) * 1e3)
-        end = Mark(loop, remote, proc.pid)
+        end = Mark(loop, remote, proc.pid, rtt)
         faults = list(loop.faults)
     finally:
         if remote is not None:
@@ -160,14 +179,12 @@ def main() -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             out, err = proc.communicate()
-    report(args, scheduling, start, end, np.asarray(tick_ms), faults, out, err)
+    samples = np.asarray(rtt.samples[start.rtt_n : end.rtt_n], dtype=float) / 1e3
+    report(args, scheduling, start, end, samples, np.asarray(tick_ms), faults, out, err)
 
 
-def report(args, scheduling, start: Mark, end: Mark, tick_ms, faults, out, err) -> None:
+def report(args, scheduling, start: Mark, end: Mark, rtt, tick_ms, faults, out, err) -> None:
     wall = end.wall - start.wall
-    # the rules keep every sample of the run (their window is sized for it): the window's
-    # samples are those after the start mark's
-    rtt = np.asarray(end.counts.rtt_us, float)[start.rtt_n :] / 1e3
     s, e = start.status, end.status
     dropped = {r: n - dict(s.dropped).get(r, 0) for r, n in e.dropped}
     dropped = {r: n for r, n in dropped.items() if n} or "none"
