@@ -20,7 +20,10 @@ measured. Printed:
   (``missed`` of its States: late, lost or refused commands); States lost; holds (upper
   watchdog trips, lower holds and restarts, ``LinkStatus.holds``); datagrams dropped by reason;
 - the upper loop's own ticks: how many, and the wall time of a tick p50 / p99 [ms] (a tick
-  includes the wait for the next State, so it reads ~5 ms when the link keeps time);
+  includes the wait for the next State, so it reads ~5 ms when the link keeps time); the
+  faults the loop latched and when (a link fault holds the loop for the rest of the window,
+  as it would hold the robot until the operator's clear: the link keeps exchanging HOLD, so
+  the RTT and late figures still cover the whole window);
 - CPU of each side over the window: process CPU seconds / wall seconds [% of a core], the
   lower from /proc/PID/stat (utime + stime), the upper from ``time.process_time`` (this
   process: the loop, its link keeper thread);
@@ -163,12 +166,14 @@ def main() -> None:
             loop.tick()
         start = Mark(loop, remote, proc.pid, rtt)
         tick_ms = []
+        faults = []  # (s into the window, fault) as each latched: the loop holds from then on
         t_end = start.wall + args.duration
         while (now := time.perf_counter()) < t_end:
             loop.tick()
             tick_ms.append((time.perf_counter() - now) * 1e3)
+            if len(loop.faults) > len(faults):
+                faults += [(now - start.wall, f) for f in loop.faults[len(faults) :]]
         end = Mark(loop, remote, proc.pid, rtt)
-        faults = list(loop.faults)
     finally:
         if remote is not None:
             remote.close()
@@ -207,7 +212,8 @@ def report(args, scheduling, start: Mark, end: Mark, rtt, tick_ms, faults, out, 
     print(
         f"  upper loop: {end.ticks - start.ticks} ticks ({(end.ticks - start.ticks) / wall:.1f}"
         f"/s), tick wall time p50 {np.median(tick_ms):.2f} ms  p99 "
-        f"{np.percentile(tick_ms, 99):.2f} ms; faults {', '.join(faults) or 'none'}"
+        f"{np.percentile(tick_ms, 99):.2f} ms; faults "
+        f"{', '.join(f'{name} at {t:.1f} s' for t, name in faults) or 'none'}"
     )
     cpu_up = 100.0 * (end.cpu_upper - start.cpu_upper) / wall
     cpu_low = 100.0 * (end.cpu_lower - start.cpu_lower) / wall
