@@ -218,6 +218,23 @@ class RemoteLower:
             return  # no State in the last period: the next period tries again
         self._auto_arm = False
 
+    def wait_unanswered(self, timeout: float) -> bool:
+        """Block up to ``timeout`` [s] until a State no Command has answered yet is the
+        newest (the moment to tick, so the answer reaches the lower computer well inside its
+        period); True if there is one. A loop paced by this never runs ahead of its lower
+        computer, and a paused one (the keeper answering) cycles once per ``timeout``."""
+        deadline = time.monotonic() + timeout
+        while True:
+            with self._lock:
+                self.link.poll()
+                newest = self.rules.newest
+                if newest is not None and newest.sequence > self.rules.answered:
+                    return True
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            self.link.transport.wait(min(left, self._period_ns * 1e-9 / 4))
+
     def configure(self, motion=None, arsmc=None, inverse_dynamics=None, position=None) -> None:
         """Refused (RemoteLowerError) unless it changes nothing: ``motion`` None or the
         servo this side was told the lower computer runs (:attr:`motion`), no parameters."""
@@ -266,14 +283,27 @@ class RemoteLower:
             self._auto_arm = False
 
     def clear(self) -> None:
-        """Release the lower computer's latched E-stop (or drive fault) into HOLD; the link
-        holds until :meth:`arm`."""
+        """Release the lower computer's latched E-stop (or drive fault) into HOLD: HOLD +
+        CLEAR_ESTOP answers each State until one reports the lower computer out of ESTOP
+        (within 10 periods, else RemoteLowerError); the link then holds until :meth:`arm`."""
         with self._lock:
-            self.rules.clear_estop()
-            self.rules.disarm()
+            rules = self.rules
+            rules.clear_estop()
+            rules.disarm()
             self._injection_refused = False
             self._fk_failed = False
             self._auto_arm = False
+            period = rules.config.period
+            deadline = self._clock() + round(10 * period * 1e9)
+            state = rules.newest
+            while state is not None and state.drive_state is DriveState.ESTOP:
+                if self._clock() > deadline:
+                    raise RemoteLowerError("the lower computer did not release its E-stop")
+                data = rules.command(self._clock(), state.leg_length, ZERO6, ZERO6)
+                if data is not None:
+                    self.link.transport.send(data)
+                state = self.link.wait_state(period)
+            self._last_period_ns = self._clock()
 
     @property
     def fault(self) -> str | None:

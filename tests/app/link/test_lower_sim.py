@@ -152,6 +152,9 @@ def test_through_the_proxy_it_docks_or_holds_safely(tmp_path, embedded, impairme
         run.kill()
     assert counts["dropped"].get("crc", 0) == 0  # no corruption asked for, none seen
     if impairment["loss"] <= 0.01:
+        # (a link fault here, e.g. link_link_timeout with lower-sim's boundaries skipped, is
+        # the machine starving a real-time process: see counts["line"] and the faults)
+        assert counts["phase"] == "docked", (counts["line"], run.loop.faults, status)
         _docked_like(counts, embedded)
     elif counts["phase"] != "docked":  # 10 %: a hold is safe; a fault says why
         assert status.fault is not None or counts["holds"] > 0, counts["line"]
@@ -231,3 +234,23 @@ def test_a_restarted_lower_sim_is_detected_by_its_session_id(tmp_path):
         run.finish()
     finally:
         run.kill()
+
+
+def test_an_estop_over_the_link_stops_lower_sim_and_the_operators_clear_rearms_it(tmp_path):
+    config = LoopConfig(scenario="hold")
+    run = Over(tmp_path, scenario="hold", config=config)
+    try:
+        run.run(60)
+        assert run.remote.measure().drive == "run"
+        run.loop.submit(Command.make("estop"))
+        _ticks(run.loop, 3)
+        assert run.remote.measure().drive == "estop" and run.loop.run_state == "estop"
+        _ticks(run.loop, 40)
+        run.loop.clear_estop()  # HOLD + CLEAR_ESTOP, then ARM from the measured pose
+        assert run.remote.measure().drive == "hold"
+        run.run(60)
+        assert run.remote.measure().drive == "run" and run.remote.status().fault is None
+        counts = run.finish()
+    finally:
+        run.kill()
+    assert counts["line"].count("E-stops 1")
