@@ -81,23 +81,25 @@ def loop_params(loop: DockingLoop) -> tuple[tuple[str, object], ...]:
 
 
 # a UDP lower computer's status() takes ~0.3 ms (RTT percentiles over its window): asked at
-# most every LINK_REFRESH_TICKS ticks (0.1 s; the console shows it at 5 Hz), and at once when
-# the loop's faults change (a link fault latched) or its tick count goes back (a reset)
-LINK_REFRESH_TICKS = 20
+# most every LINK_REFRESH_S of the wall clock (the console shows it at 5 Hz), paused too, and at
+# once when the loop's faults change (a link fault latched or cleared)
+LINK_REFRESH_S = 0.1
 _link_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def link_status(loop: DockingLoop) -> LinkStatus:
+def link_status(loop: DockingLoop, now: float | None = None) -> LinkStatus:
     """The link to ``loop``'s lower computer: its ``status()``, refreshed every
-    LINK_REFRESH_TICKS ticks (the embedded simulation's: kind "embedded", zero counts)."""
-    key = (loop.tick_count, tuple(loop.faults))
+    LINK_REFRESH_S [s] of ``now`` (default ``time.monotonic()``) and when the faults change
+    (the embedded simulation's: kind "embedded", zero counts)."""
+    now = time.monotonic() if now is None else now
+    faults = tuple(loop.faults)
     cached = _link_cache.get(loop)
     if cached is not None:
-        (tick, faults), status = cached
-        if faults == key[1] and 0 <= key[0] - tick < LINK_REFRESH_TICKS:
+        (at, seen), status = cached
+        if seen == faults and 0.0 <= now - at < LINK_REFRESH_S:
             return status
     status = loop.lower.status()
-    _link_cache[loop] = (key, status)
+    _link_cache[loop] = ((now, faults), status)
     return status
 
 

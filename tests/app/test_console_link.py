@@ -74,35 +74,36 @@ def test_snapshot_of_an_embedded_loop_reports_the_embedded_lower_computer():
     assert (link.sent, link.received, link.lost, link.late, link.holds) == (0, 0, 0, 0, 0)
 
 
-def test_the_lower_computer_is_asked_every_20_ticks_and_at_once_when_a_fault_latches(
+def test_the_lower_computer_is_asked_every_tenth_of_a_second_and_at_once_on_a_fault(
     monkeypatch,
 ):
     from app.loop import DockingLoop, LoopConfig
     from app.messages import Command
-    from app.runtime import LINK_REFRESH_TICKS, link_status
+    from app.runtime import LINK_REFRESH_S, link_status
 
     loop = DockingLoop(LoopConfig(scenario="hold", sensor_noise=False))
     calls = []
     real = loop.lower.status
     monkeypatch.setattr(loop.lower, "status", lambda: calls.append(1) or real())
-    asked = []  # the ticks at which link_status asked the lower computer
+    asked = []  # the clock readings at which link_status asked the lower computer
 
-    def snapshot_link():
+    def snapshot_link(now):
         before = len(calls)
-        status = link_status(loop)
+        status = link_status(loop, now)
         if len(calls) > before:
-            asked.append(loop.tick_count)
+            asked.append(round(now, 6))
         return status
 
-    loop.submit(Command.make("run"))
-    for _ in range(2 * LINK_REFRESH_TICKS + 5):
-        loop.tick()
-        assert snapshot_link() == LinkStatus()
-    assert asked == [1, 1 + LINK_REFRESH_TICKS, 1 + 2 * LINK_REFRESH_TICKS]
-    loop.submit(Command.make("estop"))  # the faults change: asked in that tick
+    dt = 0.3 * LINK_REFRESH_S  # asked at k = 0, 4, 8 (0.12 s apart)
+    for k in range(10):  # paused: no tick advances, the link is still refreshed
+        assert snapshot_link(100.0 + k * dt) == LinkStatus()
+    assert asked == [100.0, round(100.0 + 4 * dt, 6), round(100.0 + 8 * dt, 6)]
+    loop.submit(Command.make("estop"))  # the faults change: asked at once
     loop.tick()
-    snapshot_link()
-    assert asked[-1] == loop.tick_count == 2 * LINK_REFRESH_TICKS + 6
+    snapshot_link(100.0 + 8.5 * dt)
+    assert asked[-1] == round(100.0 + 8.5 * dt, 6) and len(asked) == 4
+    snapshot_link(100.0 + 9 * dt)
+    assert len(asked) == 4
 
 
 @pytest.fixture(scope="module")
