@@ -166,7 +166,9 @@ def main() -> None:
             loop.tick()
         start = Mark(loop, remote, proc.pid, rtt)
         tick_ms = []
-        faults = []  # (s into the window, fault) as each latched: the loop holds from then on
+        # (s into the window, fault) as each latched (None: in the warm-up); the loop holds
+        # from then on
+        faults = [(None, f) for f in loop.faults]
         t_end = start.wall + args.duration
         while (now := time.perf_counter()) < t_end:
             loop.tick()
@@ -186,6 +188,10 @@ def main() -> None:
             out, err = proc.communicate()
     samples = np.asarray(rtt.samples[start.rtt_n : end.rtt_n], dtype=float) / 1e3
     report(args, scheduling, start, end, samples, np.asarray(tick_ms), faults, out, err)
+
+
+def _when(name: str, t: float | None) -> str:
+    return f"{name} in the warm-up" if t is None else f"{name} at {t:.1f} s"
 
 
 def report(args, scheduling, start: Mark, end: Mark, rtt, tick_ms, faults, out, err) -> None:
@@ -213,7 +219,7 @@ def report(args, scheduling, start: Mark, end: Mark, rtt, tick_ms, faults, out, 
         f"  upper loop: {end.ticks - start.ticks} ticks ({(end.ticks - start.ticks) / wall:.1f}"
         f"/s), tick wall time p50 {np.median(tick_ms):.2f} ms  p99 "
         f"{np.percentile(tick_ms, 99):.2f} ms; faults "
-        f"{', '.join(f'{name} at {t:.1f} s' for t, name in faults) or 'none'}"
+        f"{', '.join(_when(name, t) for t, name in faults) or 'none'}"
     )
     cpu_up = 100.0 * (end.cpu_upper - start.cpu_upper) / wall
     cpu_low = 100.0 * (end.cpu_lower - start.cpu_lower) / wall
