@@ -104,6 +104,8 @@ class RemoteLower:
         self._fk_failed = False
         self._injection_refused = False
         self._auto_arm = True  # the next RUN period arms (a run's first one, after a pause)
+        self._armed_once = False
+        self.periods = 0  # calls of period() [-]
         self._last_period_ns = 0
         self._closed = threading.Event()
         self._keeper = threading.Thread(target=self._keep, name="link-keeper", daemon=True)
@@ -146,16 +148,26 @@ class RemoteLower:
             with self._lock:
                 if self._clock() - self._last_period_ns < KEEPER_AFTER * self._period_ns:
                     continue
-                self.link.poll()
-                state = self.rules.newest
-                if state is None:
-                    continue
-                if self.rules.armed:  # the loop stopped calling: hold, re-arm on its return
-                    self.rules.disarm()
-                    self._auto_arm = self.rules.fault is None
-                data = self.rules.command(self._clock(), state.leg_length, ZERO6, ZERO6)
-                if data is not None:
-                    self.link.transport.send(data)
+                self._hold_idle()
+
+    def idle(self) -> None:
+        """The loop is not running periods (paused): hold now, answering the newest State
+        with HOLD; its next RUN period re-arms from the measured pose (a runtime's pacer
+        calls this at once, the keeper only after 16 silent periods)."""
+        with self._lock:
+            self._hold_idle()
+
+    def _hold_idle(self) -> None:
+        self.link.poll()
+        state = self.rules.newest
+        if state is None:
+            return
+        if self.rules.armed:  # the loop stopped calling: hold, re-arm on its return
+            self.rules.disarm()
+            self._auto_arm = self.rules.fault is None
+        data = self.rules.command(self._clock(), state.leg_length, ZERO6, ZERO6)
+        if data is not None:
+            self.link.transport.send(data)
 
     def _wait_first(self, timeout: float) -> State | None:
         deadline = time.monotonic() + timeout
@@ -190,6 +202,7 @@ class RemoteLower:
                 self._try_arm()
             before = rules.newest
             state = self.link.exchange(command)
+            self.periods += 1
             if state is before:  # lost or late: wait for it (a tick is one new measurement)
                 state = self._wait_new(before)
             self._last_period_ns = self._clock()
@@ -207,8 +220,12 @@ class RemoteLower:
         return state
 
     def _try_arm(self) -> None:
+        """The automatic arm of a run's first RUN period (and after a pause). A link fault
+        latched before the first arm (the watchdog tripping while the loop was still being
+        built: the lower computer, in INIT, never moved) is cleared by it; after that only
+        the operator's :meth:`arm` clears one."""
         newest = self.rules.newest
-        if self.rules.fault is not None or newest is None:
+        if newest is None or (self.rules.fault is not None and self._armed_once):
             return
         if newest.drive_state is DriveState.ESTOP:
             return
@@ -217,6 +234,7 @@ class RemoteLower:
         except LinkError:
             return  # no State in the last period: the next period tries again
         self._auto_arm = False
+        self._armed_once = True
 
     def wait_unanswered(self, timeout: float) -> bool:
         """Block up to ``timeout`` [s] until a State no Command has answered yet is the
@@ -281,6 +299,7 @@ class RemoteLower:
             except LinkError as exc:
                 raise RemoteLowerError(str(exc)) from None
             self._auto_arm = False
+            self._armed_once = True
 
     def clear(self) -> None:
         """Release the lower computer's latched E-stop (or drive fault) into HOLD: HOLD +
