@@ -25,10 +25,12 @@ import signal
 import sys
 import threading
 import time
+import weakref
 
 import numpy as np
 
 from app.loop import DockingLoop, LoopConfig
+from app.lower.interface import LinkStatus
 from app.messages import Command, Snapshot
 from app.pacing import Pacer, PacingStats
 from app.quaternions import rotation_wxyz
@@ -78,6 +80,29 @@ def loop_params(loop: DockingLoop) -> tuple[tuple[str, object], ...]:
     return tuple(items.items())
 
 
+# a UDP lower computer's status() takes ~0.3 ms (RTT percentiles over its window): asked at
+# most every LINK_REFRESH_S of the wall clock (the console shows it at 5 Hz), paused too, and at
+# once when the loop's faults change (a link fault latched or cleared)
+LINK_REFRESH_S = 0.1
+_link_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def link_status(loop: DockingLoop, now: float | None = None) -> LinkStatus:
+    """The link to ``loop``'s lower computer: its ``status()``, refreshed every
+    LINK_REFRESH_S [s] of ``now`` (default ``time.monotonic()``) and when the faults change
+    (the embedded simulation's: kind "embedded", zero counts)."""
+    now = time.monotonic() if now is None else now
+    faults = tuple(loop.faults)
+    cached = _link_cache.get(loop)
+    if cached is not None:
+        (at, seen), status = cached
+        if seen == faults and 0.0 <= now - at < LINK_REFRESH_S:
+            return status
+    status = loop.lower.status()
+    _link_cache[loop] = ((now, faults), status)
+    return status
+
+
 ZERO6_NAN = (math.nan,) * 6  # what a lower computer across the link does not report
 
 
@@ -104,6 +129,7 @@ def snapshot_of(
         step_readouts=loop.step_watch.readouts,
         step_active=loop.step_watch.active,
         recording=recording,
+        link=link_status(loop),
     )
     if stats is not None:
         base.update(
