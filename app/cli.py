@@ -34,8 +34,8 @@ def _cmd_assets(args: argparse.Namespace) -> int:
 
 
 def _loop_config(args: argparse.Namespace):
-    from app.loop import LoopConfig
-    from app.world import Misalignment
+    from app.upper.loop import LoopConfig
+    from app.upper.world import Misalignment
 
     mis = Misalignment.parse(args.misalignment) if args.misalignment else Misalignment()
     return LoopConfig(
@@ -52,7 +52,7 @@ def runtime_class(args: argparse.Namespace):
     """The console's runtime: the loop in its own process (a thread inside the viser process
     jitters: p99 lateness 2.4-3.7 ms with one browser, issue 14), or with ``--in-process``
     in a thread of the console process."""
-    from app.runtime import ProcessRuntime, Runtime
+    from app.upper.runtime import ProcessRuntime, Runtime
 
     return Runtime if args.in_process else ProcessRuntime
 
@@ -89,7 +89,7 @@ def _cmd_console(args: argparse.Namespace) -> int:
         return 2
     cls = runtime_class(args)
     if robot.over_link:  # the loop's thread drives the link (the runtime's own process: later)
-        from app.runtime import Runtime
+        from app.upper.runtime import Runtime
 
         factory = session_runtime_factory(lambda: Runtime(config, robot=robot), options)
     else:

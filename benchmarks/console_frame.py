@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from app.console.server import Console, make_server
-from app.messages import Snapshot
+from app.upper.messages import Snapshot
 from robot.geometry import StewartGeometry
 from robot.kinematics import inverse_kinematics, matrix_to_pose, pose_to_matrix
 

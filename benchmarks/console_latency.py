@@ -54,8 +54,8 @@ def _slider_box(page, label):
 def measure(mode: str, browsers: int, seconds: float, context) -> dict:
     from app.console import build_console, make_server
     from app.console.specs import params_view
-    from app.messages import Command
-    from app.runtime import ProcessRuntime, Runtime
+    from app.upper.messages import Command
+    from app.upper.runtime import ProcessRuntime, Runtime
 
     runtime = (ProcessRuntime if mode == "process" else Runtime)(speed=1.0)
     server = make_server("127.0.0.1", 0)

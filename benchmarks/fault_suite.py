@@ -12,9 +12,9 @@ commands, what happened), then::
     worst detection latency: D ticks for data faults (target <= 2), E for E-stop (target <= 1)
 
 Latency counts control ticks from the one in which the fault is first present (1 = caught in
-that same tick). The monitor wraps both plant steps and, independently of app/safety.py, counts a
-command unsafe when a force is non-finite, above ``max_leg_force`` or all zero (a zero command
-drops the platform), or when the commanded leg lengths leave the stroke or the commanded leg
+that same tick). The monitor wraps both plant steps and, independently of app/lower/safety.py,
+counts a command unsafe when a force is non-finite, above ``max_leg_force`` or all zero (a zero
+command drops the platform), or when the commanded leg lengths leave the stroke or the commanded leg
 rates exceed ``max_leg_speed``. Cases that need a viser server and websocket clients are in
 ``console_cases`` (tests/browser/test_faults_browser.py runs them under pytest too).
 tests/app/test_faults.py runs the loop cases under pytest.
@@ -30,10 +30,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from app.loop import DockingLoop, LoopConfig
-from app.messages import Command
-from app.pacing import Pacer
-from app.runtime import Runtime, loop_params
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
+from app.upper.pacing import Pacer
+from app.upper.runtime import Runtime, loop_params
 from robot.errors import PlantDivergedError
 
 HOLD_TICKS = 100  # ticks watched after the injection [-] (0.5 s)
@@ -321,7 +321,7 @@ def gate_cases() -> list[CaseResult]:
 def end_stop_case() -> CaseResult:
     """The robot stands with a leg exactly at its stroke end (usage 1): the measured-state gate
     latches 'leg_end_stop' and the servo hold brings the leg back inside the gated stroke."""
-    from app.scenarios import hold
+    from app.upper.scenarios import hold
     from robot.kinematics import pose_to_matrix
     from robot.reachability import check_pose
 
@@ -984,7 +984,7 @@ def console_cases() -> list[CaseResult]:
     ]
 
 
-# -- the loop process dies or hangs (ProcessRuntime's supervisor, app/supervisor.py) -------
+# -- the loop process dies or hangs (ProcessRuntime's supervisor, app/upper/supervisor.py) -------
 def process_cases() -> list[CaseResult]:
     """SIGKILL, then SIGSTOP, of the isolated loop process: each must be seen (detection
     time reported), latched as the ``loop_down`` fault, every command refused with the
@@ -993,8 +993,8 @@ def process_cases() -> list[CaseResult]:
     import signal
     import time
 
-    from app.runtime import ProcessRuntime
-    from app.supervisor import LOOP_DOWN_FAULT, LoopDown
+    from app.upper.runtime import ProcessRuntime
+    from app.upper.supervisor import LOOP_DOWN_FAULT, LoopDown
 
     rt = ProcessRuntime(LoopConfig(scenario="hold"), speed=1.0)
     rt.start()

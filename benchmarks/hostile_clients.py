@@ -36,9 +36,9 @@ import fault_suite as suite
 
 from app.console import build_console, make_server
 from app.console import whitelist as wl
-from app.loop import LoopConfig
-from app.messages import Command
-from app.runtime import ProcessRuntime, Runtime
+from app.upper.loop import LoopConfig
+from app.upper.messages import Command
+from app.upper.runtime import ProcessRuntime, Runtime
 
 _until = suite._until
 

@@ -5,7 +5,7 @@ figure is ``--duration 600``, 10 minutes; ``--duration 30`` for a quick look).
 
 The lower computer is ``stewart-dock lower-sim`` in a subprocess (the Pinocchio plant, contact,
 sensor, output gate and leg servo at 1 kHz behind the protocol, paced at real time by its own
-clock). The upper computer is this process: the headless docking loop (app/loop.py,
+clock). The upper computer is this process: the headless docking loop (app/upper/loop.py,
 DockingLoop, the same one the console and the experiments drive) over
 :class:`~app.link.remote_lower.RemoteLower`, running the ``--scenario`` (default ``hold``;
 the link's figures do not depend on the motion), paced by the lower computer's States as
@@ -149,8 +149,8 @@ def main() -> None:
         p.error("--duration must be positive and --warmup not negative")
 
     from app.link.realtime import set_realtime
-    from app.loop import DockingLoop, LoopConfig
-    from app.messages import Command
+    from app.upper.loop import DockingLoop, LoopConfig
+    from app.upper.messages import Command
 
     scheduling = set_realtime(args.rt_priority)  # the keeper thread started later inherits it
     lower_port, upper_port = _free_port(), _free_port()

@@ -17,11 +17,11 @@ import argparse
 
 import numpy as np
 
-from app.loop import DockingLoop, LoopConfig
 from app.lower.embedded import EmbeddedLower
 from app.lower.interface import LegCommand
-from app.messages import Command
-from app.world import DockingCell, Misalignment
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
+from app.upper.world import DockingCell, Misalignment
 
 MISALIGNMENT = "2,-1,0.3,0,0.2"
 

@@ -17,8 +17,8 @@ import time
 
 import numpy as np
 
-from app.loop import DockingLoop, LoopConfig
-from app.messages import Command
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
 
 CONTROL_DT = 0.005
 

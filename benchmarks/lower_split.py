@@ -38,8 +38,8 @@ ROOT = Path(__file__).resolve().parents[1]
 _RUN = r"""
 import json, sys, time
 import numpy as np
-from app.loop import DockingLoop, LoopConfig
-from app.messages import Command
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
 n, dt = int(sys.argv[1]), 0.005
 loop = DockingLoop(LoopConfig(scenario="docking"))
 loop.submit(Command.make("run"))
@@ -68,8 +68,8 @@ print(json.dumps({
 _WORKER = r"""
 import json, sys, time
 import numpy as np
-from app.loop import DockingLoop, LoopConfig
-from app.messages import Command
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
 loop, records = None, []
 for line in sys.stdin:
     n = int(line)

@@ -33,12 +33,12 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
-from app.loop import DockingLoop, LoopConfig
-from app.messages import Command
-from app.runtime import ProcessRuntime
 from app.sessions import channels as C
 from app.sessions.loop_tap import RECORD_START, SessionTap
 from app.sessions.reading import read_linear, repair
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
+from app.upper.runtime import ProcessRuntime
 
 DT = 0.005
 

@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 _T0 = time.perf_counter()
 import numpy as np  # noqa: E402
 
-from app.reference import leg_reference, leg_reference_numpy  # noqa: E402
+from app.upper.reference import leg_reference, leg_reference_numpy  # noqa: E402
 from robot.geometry import StewartGeometry  # noqa: E402
 from robot.kinematics import pose_to_matrix  # noqa: E402
 from robot.reachability import check_pose, check_pose_numpy, sample_reachable  # noqa: E402
@@ -80,7 +80,7 @@ def main() -> None:
     opts = parser.parse_args()
     g = StewartGeometry()
     lr_first, cp_first = first_calls(g)
-    print(f"import (numpy, numba, app.reference, robot.reachability): {IMPORT_S:.2f} s")
+    print(f"import (numpy, numba, app.upper.reference, robot.reachability): {IMPORT_S:.2f} s")
     print(f"first call: leg_reference {lr_first:.2f} s, check_pose {cp_first:.2f} s")
     args = inputs(g, opts.poses)
     refs = [leg_reference_numpy(g, *a) for a in args]

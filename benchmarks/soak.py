@@ -14,7 +14,7 @@ warm-up and both tick windows; the warm-up lasts until the console's plot histor
 (its frame cost grows until then: 1000 frames, ~40 s of wall time) and the start window holds
 only ticks after that; memory and threads are read at a quiet moment (churn paused, no
 connection open, 1 s for the disconnect callbacks), just after the console's own heap upkeep
-(app/heap.py, every 30 s), the same state at start and end.
+(app/upper/heap.py, every 30 s), the same state at start and end.
 The tick cost is the wall time of ``loop.tick()``, and the loop thread's CPU time per tick.
 The console process is pinned to one core (``--cpu``, -1: not pinned; the clients get the
 others): on two cores its per-tick cost flips between ~600 and ~1000 us from one minute to
@@ -178,9 +178,9 @@ def main(argv: list[str] | None = None) -> int:
         pinned = f"console pinned to core {args.cpu}"
 
     from app.console import build_console, make_server
-    from app.loop import LoopConfig
-    from app.messages import Command
-    from app.runtime import Runtime
+    from app.upper.loop import LoopConfig
+    from app.upper.messages import Command
+    from app.upper.runtime import Runtime
 
     runtime = Runtime(LoopConfig(scenario="hold"), speed=0.0)
     loop = runtime.loop

@@ -1,9 +1,9 @@
-"""Median cost of the per-substep control path of app/loop.py: the safety checks of
-app/safety.py, plain against compiled-first, and ``ArsmcController.step`` of control/arsmc.py.
+"""Median cost of the per-substep control path of app/upper/loop.py: the safety checks of
+app/lower/safety.py, plain against compiled-first, and ``ArsmcController.step`` of control/arsmc.py.
 
 Run: ``python benchmarks/substep_control.py [--calls 20000]``
 
-"plain" are app/safety.py's general numpy definitions (``_gate_violation``,
+"plain" are app/lower/safety.py's general numpy definitions (``_gate_violation``,
 ``_state_violation``: what every check was before the compiled all-inside test, and what
 still names a fault). Per substep the loop runs ``substep_violation(..., None, ...)`` + ARSMC
 + ``gate_violation``; plain: ``state`` + ``gate(zeros)`` + ARSMC + ``gate``. Inputs cycle
@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from app.safety import (
+from app.lower.safety import (
     GateLimits,
     SafetyParams,
     _gate_violation,

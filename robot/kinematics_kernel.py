@@ -4,8 +4,8 @@ The same maths as :mod:`robot.kinematics` (which stays the checked numpy referen
 float arrays: numba cannot take the :class:`StewartGeometry` dataclass, so its numbers are
 packed once per geometry into one read-only vector (:func:`geometry_vector`, layout below).
 
-- :func:`face_reference` (used by :func:`app.reference.leg_reference`): the compliant face pose
-  (planned face 6-vector [x, y, z, rx, ry, rz], R_d = Rz Ry Rx, (+) the admittance offset,
+- :func:`face_reference` (used by :func:`app.upper.reference.leg_reference`): the compliant face
+  pose (planned face 6-vector [x, y, z, rx, ry, rz], R_d = Rz Ry Rx, (+) the admittance offset,
   R = exp([x_e_rot]x) R_d), the platform pose behind it, the leg lengths, rates and
   accelerations, packed in one (36,) vector (see ``REF_*``).
 - :func:`pose_measures` (used by :func:`robot.reachability.check_pose`): the margin-independent
@@ -228,7 +228,7 @@ def face_reference(geo, face_d, face_d_dot, face_d_ddot, x_e, x_e_dot, x_e_ddot)
     the platform origin p = p_face - R r_f with r_f the face offset, v = v_face - w x (R r_f),
     a = a_face - w_dot x (R r_f) - w x (w x (R r_f)); l = IK(p, R), l' = J [v; w],
     l'' = J [a; w_dot] + J_dot [v; w]. face = [p_face, face_d[3:] + x_e[3:]]. All 6-vectors
-    [m, rad] and their rates; see :mod:`app.reference`.
+    [m, rad] and their rates; see :mod:`app.upper.reference`.
     """
     out = np.empty(REF_SIZE)
     work = np.empty(90)  # scratch: r, n, r x n (6, 3) and J_dot (6, 6)

@@ -17,7 +17,7 @@ fi
 
 # compile the loop's numba kernels into their cache now (a few seconds once cached): a cold
 # first start of the console or a test's loop process would otherwise spend about a minute
-python -c "from app.loop import DockingLoop, LoopConfig; DockingLoop(LoopConfig(scenario='docking'))"
+python -c "from app.upper.loop import DockingLoop, LoopConfig; DockingLoop(LoopConfig(scenario='docking'))"
 
 if [ "${STEWART_DOCK_NO_BROWSER:-0}" != "1" ] && ! command -v chromium >/dev/null 2>&1; then
     if [ "$(id -u)" = "0" ]; then

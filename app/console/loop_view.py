@@ -1,6 +1,6 @@
 """The loop's health and the guard's refusals in the console, under the status line.
 
-- While the runtime's supervisor (app/supervisor.py) reports the loop down, a loud red line
+- While the runtime's supervisor (app/upper/supervisor.py) reports the loop down, a loud red line
   says so and why, and the "Restart loop" button appears; pressing it (the lease holder, or
   whoever takes the free lease) starts a clean loop on a worker thread, never on viser's
   event loop (a new process takes a few seconds to load).
@@ -14,7 +14,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 
-from app.supervisor import LoopDown, LoopHealth
+from app.upper.supervisor import LoopDown, LoopHealth
 
 DOWN_BANNER = "**LOOP DOWN**: {reason}. Commands are refused, E-STOP cannot reach the robot."
 

@@ -40,8 +40,8 @@ from app.console.specs import (
     parse_choice,
     same_value,
 )
-from app.injection import InjectionLimits
-from app.messages import WRENCH_PROFILES, Command
+from app.upper.injection import InjectionLimits
+from app.upper.messages import WRENCH_PROFILES, Command
 
 BUTTONS = ("run", "pause", "step", "reset", "estop", "clear_estop", "tare", "inject", "release")
 

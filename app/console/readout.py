@@ -2,7 +2,7 @@
 last ones with the gain set each ran under, and the strip's controls (axis, "Pin as
 reference", "Clear pin").
 
-The numbers come from the loop (app/step_watch.py, on every tick's record); this module only
+The numbers come from the loop (app/upper/step_watch.py, on every tick's record); this module only
 formats them in the paper's units and keeps the strip's axis and pin in step with the
 operator. The axis chooser and the pin buttons are shared by all browsers, like every other
 control, and only the browser holding the control lease may use them.

@@ -16,7 +16,7 @@ handful of frames (``.position`` / ``.wxyz``) inside ``server.atomic()``:
   handle on the movable segment's end face for the hand-drag spring.
 
 Quaternions: Pinocchio and scipy use (x, y, z, w), viser uses (w, x, y, z); the only
-conversion is :func:`app.quaternions.quat_xyzw_to_wxyz`.
+conversion is :func:`app.upper.quaternions.quat_xyzw_to_wxyz`.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from app.quaternions import quat_xyzw_to_wxyz, rotation_wxyz, wxyz_to_matrix
+from app.upper.quaternions import quat_xyzw_to_wxyz, rotation_wxyz, wxyz_to_matrix
 from robot.geometry import StewartGeometry
 from robot.kinematics import leg_vectors, pose_to_matrix
 from robot.urdf import ASSETS_DIR, URDF_NAME

@@ -50,10 +50,10 @@ from app.console.sessions_panel import PresetPanel, RecordPanel
 from app.console.specs import DragSpring
 from app.console.status import StatusLine
 from app.console.strip import LiveStrip, followed_axis
-from app.heap import HeapKeeper
-from app.messages import Command, Snapshot
 from app.sessions.replay import ReplayRuntime
-from app.supervisor import LoopDown
+from app.upper.heap import HeapKeeper
+from app.upper.messages import Command, Snapshot
+from app.upper.supervisor import LoopDown
 from robot.geometry import StewartGeometry
 from robot.kinematics import pose_to_matrix
 
@@ -63,7 +63,7 @@ DEFAULT_PORT = 8080
 
 @runtime_checkable
 class RuntimeLike(Protocol):
-    """What the console needs of the runtime loop (app/runtime.py)."""
+    """What the console needs of the runtime loop (app/upper/runtime.py)."""
 
     geometry: StewartGeometry
 
@@ -198,7 +198,7 @@ class Console:
         self._injected_by: set[str] = set()  # clients whose injected wrench may still act
         server.on_client_disconnect(self._on_disconnect)
         server.on_client_connect(self._on_connect)
-        # app/heap.py: what a closed connection leaves in reference cycles is collected at the
+        # app/upper/heap.py: what a closed connection leaves in reference cycles is collected at the
         # next upkeep; counted for every connection, also one that never became a full client
         self.heap = HeapKeeper()
         server._websock_server.on_client_disconnect(self.heap.note_disconnect)
@@ -471,7 +471,7 @@ class Console:
 
     def start(self) -> Console:
         """Start the frame loop; first size viser's callback pool (app/console/pool.py) and
-        freeze the objects alive now out of the garbage collector's way (app/heap.py)."""
+        freeze the objects alive now out of the garbage collector's way (app/upper/heap.py)."""
         if self._thread is None:
             warm_pool(self.server._thread_executor, POOL_WORKERS)
             self.heap.start()

@@ -20,9 +20,9 @@ from pathlib import Path
 from app.console.panels import client_name
 from app.console.specs import PARAM_BY_KEY, params_view
 from app.console.status import recording_text
-from app.messages import Command, Snapshot
 from app.sessions import presets as P
 from app.sessions.loop_tap import RECORD_START, RECORD_STOP
+from app.upper.messages import Command, Snapshot
 
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9 _.-]{0,63}")
 NO_PREVIEW = "pick a preset and press Compare first"

@@ -2,8 +2,8 @@
 
 viser does not clamp client values to a control's min/max, and a crafted client can send
 anything the widget's type cast accepts (NaN, inf, 1e300). Every value is therefore parsed
-here, on the server, before it becomes a :class:`~app.messages.Command`; a refused value raises
-:class:`ConsoleInputError` and changes nothing.
+here, on the server, before it becomes a :class:`~app.upper.messages.Command`; a refused value
+raises :class:`ConsoleInputError` and changes nothing.
 
 Units shown (and carried by the commands): N, mm, s for translation; N*m, deg, s for rotation
 (DESIGN.md section 4). ``Snapshot.params`` reports the runtime's values under the keys
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.messages import SCENARIOS, Command
+from app.upper.messages import SCENARIOS, Command
 
 ALPHA_FORMS = ("paper", "normalised")
 ORDERS = ("fractional", "integer")

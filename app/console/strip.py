@@ -21,7 +21,7 @@ import numpy as np
 
 from app.console.plots import History
 from app.console.specs import AXES
-from app.messages import Command
+from app.upper.messages import Command
 
 _MM, _DEG = 1000.0, 180.0 / math.pi
 _SI_TO_SHOWN = np.array([_MM, _MM, _MM, _DEG, _DEG, _DEG])  # m, rad -> mm, deg

@@ -32,9 +32,9 @@ import numpy as np
 from app.experiments.link_summary import combined_block, loop_link_block
 from app.experiments.recording import out_dir, run_loop, stack, write_json
 from app.experiments.tracking import inertia_at_bound_pct
-from app.loop import DockingLoop, LoopConfig
-from app.reference import leg_reference
-from app.scenarios import NONE_COMPLIANT, Scenario
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.reference import leg_reference
+from app.upper.scenarios import NONE_COMPLIANT, Scenario
 from control.arsmc import ArsmcParams
 from control.trajectory import QuinticTrajectory
 from robot.plant_params import TruePlantParams

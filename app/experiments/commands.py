@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from app.link.robot_options import robot_options
-from app.loop_config import MOTION_CONTROLLERS
+from app.upper.loop_config import MOTION_CONTROLLERS
 
 ALPHA_FORMS = ("paper", "normalised")
 DAMPINGS = ("variable", "fixed")

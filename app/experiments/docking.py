@@ -23,8 +23,8 @@ from app.experiments.recording import (
     write_csv,
     write_json,
 )
-from app.loop import DockingLoop, LoopConfig
-from app.world import Misalignment
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.world import Misalignment
 from robot.docking_state import DockingPhase
 
 AXES = ("X", "Y", "Z", "RX", "RY", "RZ")

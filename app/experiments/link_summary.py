@@ -36,7 +36,7 @@ def link_block(status: LinkStatus) -> dict:
 
 def loop_link_block(loop) -> dict:
     """The link block of ``loop``'s lower computer, as it stands now (a run's end)."""
-    from app.runtime import link_status
+    from app.upper.runtime import link_status
 
     return link_block(link_status(loop))
 

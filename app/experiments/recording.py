@@ -1,7 +1,7 @@
 """Running the loop headless and writing what it did: progress, CSV, JSON, summary.
 
-Every experiment drives the same :class:`app.loop.DockingLoop` the console drives, tick by
-tick in exact sim time, and records its :class:`app.loop.TickRecord` per tick.
+Every experiment drives the same :class:`app.upper.loop.DockingLoop` the console drives, tick by
+tick in exact sim time, and records its :class:`app.upper.loop.TickRecord` per tick.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from app.loop import DockingLoop, TickRecord
-from app.messages import Command
 from app.sessions.session import run_tap
+from app.upper.loop import DockingLoop, TickRecord
+from app.upper.messages import Command
 
 AXES = ("x", "y", "z", "rx", "ry", "rz")
 

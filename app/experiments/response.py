@@ -33,7 +33,7 @@ from app.experiments.recording import (
     write_csv,
     write_json,
 )
-from app.loop import DockingLoop, LoopConfig
+from app.upper.loop import DockingLoop, LoopConfig
 from control.admittance import AdmittanceParams
 from control.step_metrics import peak_time, settling_time, step_metrics
 

@@ -27,7 +27,7 @@ from app.experiments.recording import (
     write_csv,
     write_json,
 )
-from app.loop import DockingLoop, LoopConfig
+from app.upper.loop import DockingLoop, LoopConfig
 
 
 def simulate(controller: str, seed: int = 0, force: float = 20.0, progress: bool = True):

@@ -1,6 +1,6 @@
 """Pacing a loop by its lower computer's States, for a runtime driving a robot over the link.
 
-A runtime's own :class:`~app.pacing.Pacer` releases ticks at deadlines of its own clock. Over
+A runtime's own :class:`~app.upper.pacing.Pacer` releases ticks at deadlines of its own clock. Over
 the link the lower computer owns the clock (docs/protocol.md 1): a tick released at an
 arbitrary phase of the lower computer's period answers a State up to a period old, and its
 Command then reaches the lower computer after the next State went out (dropped as stale).
@@ -13,7 +13,7 @@ lateness, no overruns; the link's own counts say how late the States were).
 
 from __future__ import annotations
 
-from app.pacing import Pacer
+from app.upper.pacing import Pacer
 
 
 class LinkPacer(Pacer):

@@ -66,7 +66,7 @@ MOTIONS = ("arsmc", "inverse-dynamics", "position")
 def leg_limits(geometry) -> LegLimits:
     """The references the lower computer accepts: the output gate's stroke (with its margin),
     the legs' rated speed [m/s] and :data:`ACCEL_MAX`."""
-    from app.safety import GateLimits, SafetyParams
+    from app.lower.safety import GateLimits, SafetyParams
 
     gate = GateLimits.for_geometry(geometry, SafetyParams())
     return LegLimits(
@@ -110,8 +110,8 @@ def build_embedded(config: LowerSimConfig):
     """The embedded lower computer at rest where the scenario starts (LinkConfigError on a
     bad misalignment)."""
     from app.lower.embedded import EmbeddedLower
-    from app.scenarios import make
-    from app.world import DockingCell, Misalignment, WorldError
+    from app.upper.scenarios import make
+    from app.upper.world import DockingCell, Misalignment, WorldError
     from robot.geometry import StewartGeometry
     from robot.kinematics import pose_to_matrix
 

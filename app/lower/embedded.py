@@ -3,7 +3,7 @@
 It owns what sits below the paper's upper/lower boundary: the Pinocchio plant
 (robot/plant.py), the six-axis sensor at the flange (it reports the raw wrench), the pin/hole
 contact with the fixed segment, the docking phase, the output gate and the last-resort servo
-hold (app/safety.py), the three motion controllers (ARSMC, the inverse-dynamics baseline, the
+hold (app/lower/safety.py), the three motion controllers (ARSMC, the inverse-dynamics baseline, the
 stiff position servo) with the blend between them, and its own nominal model for the servo's
 feed-forward. Per period :meth:`EmbeddedLower.period` runs ``n_sub`` plant substeps on the
 command's leg references extrapolated to second order (l + l' tau + l'' tau^2 / 2).
@@ -38,13 +38,7 @@ from typing import NamedTuple
 import numpy as np
 
 from app.lower.interface import LegCommand, LinkStatus, LowerError, Measured, SimTelemetry
-from app.lower.substep_kernel import (
-    MOTION_ARSMC,
-    MOTION_POSITION,
-    substep_forces,
-    substep_references,
-)
-from app.safety import (
+from app.lower.safety import (
     GateLimits,
     SafetyParams,
     gate_violation,
@@ -52,7 +46,13 @@ from app.safety import (
     hold_lengths,
     substep_violation,
 )
-from app.world import DockingCell
+from app.lower.substep_kernel import (
+    MOTION_ARSMC,
+    MOTION_POSITION,
+    substep_forces,
+    substep_references,
+)
+from app.upper.world import DockingCell
 from control.arsmc import ArsmcController, ArsmcParams, kernel_gains
 from control.errors import ControlError
 from control.inverse_dynamics import InverseDynamicsParams, inverse_dynamics_step
@@ -520,7 +520,7 @@ class EmbeddedLower:
         return taken, self.contact.result_of(out, engaged, int(status), gap, f_max, energy)
 
     def _gated_command(self, x, x_dot, l_d, ld_dot, ref: tuple, dyn, t):
-        """The motion controller's leg forces through the output gate (app/safety.py).
+        """The motion controller's leg forces through the output gate (app/lower/safety.py).
 
         The measured legs and the leg reference are checked before the controller runs (a bad
         reference never reaches its state), its forces after. A violation latches a fault and

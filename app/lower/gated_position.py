@@ -1,7 +1,7 @@
 """The substep's common case with the position servo between the two gate checks, one call.
 
-The same shape as app/lower/gated_arsmc.py: app.safety's all-inside test of the measured legs and
-the reference, :func:`control.position_servo.position_legs`, the all-inside test of its
+The same shape as app/lower/gated_arsmc.py: app.lower.safety's all-inside test of the measured
+legs and the reference, :func:`control.position_servo.position_legs`, the all-inside test of its
 forces. Only "all inside, here are the forces" (OK) is answered; anything else sends the loop
 to its general path, which recomputes the step from the untouched servo state and names the
 fault.
@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from app.lower.gated_arsmc import COMMAND, NON_FINITE, OK, STATE_OR_REFERENCE
-from app.safety import all_inside_kernel
+from app.lower.safety import all_inside_kernel
 from control.position_servo import position_legs
 
 

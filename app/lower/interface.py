@@ -1,4 +1,4 @@
-"""The boundary between the upper computer (app/loop.py) and its lower computer.
+"""The boundary between the upper computer (app/upper/loop.py) and its lower computer.
 
 Once per control period the upper computer sends a :class:`LegCommand` (leg references for
 the period and a mode) and gets a :class:`Measured` back; it never sees more of the lower
@@ -96,7 +96,7 @@ class LegCommand:
 
 class SimTelemetry(NamedTuple):
     """What only a simulated lower computer knows (None over a real link). World axes, SI.
-    Immutable (a NamedTuple, as app.loop_config.TickRecord: built every period).
+    Immutable (a NamedTuple, as app.upper.loop_config.TickRecord: built every period).
 
     contact_wrench: (6,) contact wrench on the movable segment at its end face of the last
         substep [N, N*m]; contact: that substep's robot.contact.ContactResult (None when no
@@ -118,7 +118,7 @@ class SimTelemetry(NamedTuple):
 
 class Measured(NamedTuple):
     """One measurement of the lower computer, at its ``time`` [s]. Immutable (a NamedTuple,
-    as app.loop_config.TickRecord: built every period, ~0.4 us against ~1.6 us for a frozen
+    as app.upper.loop_config.TickRecord: built every period, ~0.4 us against ~1.6 us for a frozen
     dataclass); its arrays are read-only.
 
     leg_lengths [m], leg_rates [m/s]: (6,) measured legs;

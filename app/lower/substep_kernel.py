@@ -1,7 +1,7 @@
 """The docking loop's 1 ms substep in its common case, as one compiled call.
 
 Per substep the loop checks the measured legs and the leg reference, runs the motion
-controller (ARSMC or the position servo: ``motion``), checks its forces (app/safety.py's
+controller (ARSMC or the position servo: ``motion``), checks its forces (app/lower/safety.py's
 gate), evaluates the pin/hole/face contact at the state the step starts from, adds the
 injected wrench, turns it all into the plant's generalized forces and advances the docking
 phase. :func:`substep_forces` runs the compiled functions that do each of these, in that order

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from app.messages import Command
 from app.sessions.loop_tap import RECORD_START
 from app.sessions.presets import commands
 from app.sessions.session import SessionOptions
+from app.upper.messages import Command
 
 
 def session_runtime_factory(factory: Callable, options: SessionOptions) -> Callable:

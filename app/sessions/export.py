@@ -17,10 +17,10 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from app.loop_config import TickRecord
 from app.sessions import channels as C
 from app.sessions.reading import LinearRead, read_linear
 from app.sessions.recorder import RecordingError
+from app.upper.loop_config import TickRecord
 
 FORMATS = ("csv", "parquet")
 _EVENT_COLUMNS = (

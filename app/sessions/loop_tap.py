@@ -16,8 +16,8 @@ import json
 import platform
 from collections import deque
 
-from app.messages import Command
 from app.sessions.recorder import Recorder, RecorderParams, RecordingError
+from app.upper.messages import Command
 
 RECORD_START, RECORD_STOP = "record_start", "record_stop"
 SESSION_KINDS = frozenset((RECORD_START, RECORD_STOP))
@@ -49,7 +49,7 @@ def _jsonable(value):
 
 def loop_metadata(loop, label: str, extra: dict | None = None) -> dict[str, dict[str, str]]:
     """The recording's metadata records: run, parameters, geometry, versions."""
-    from app.runtime import loop_params
+    from app.upper.runtime import loop_params
 
     cfg = loop.config
     run = {
@@ -195,7 +195,7 @@ class SessionTap:
         if self.recorder is None:
             apply(command)
             return
-        from app.runtime import loop_params
+        from app.upper.runtime import loop_params
 
         before = loop_params(loop)
         event = {

@@ -38,7 +38,7 @@ from app.console.specs import (
     check_relations,
     same_value,
 )
-from app.messages import Command
+from app.upper.messages import Command
 from control.admittance import AdmittanceParams
 from control.arsmc import ArsmcParams
 from control.errors import ParameterError
@@ -99,7 +99,8 @@ def validate_values(values: Mapping[str, object], source: str = "preset") -> dic
             f"{out['arsmc.m_max']:g} kg must bracket the initial inertia estimate "
             f"{m_hat0:g} kg (allowed: m_min in (0, {m_hat0:g}], m_max in [{m_hat0:g}, 1000])"
         )
-    try:  # the loop's own checks, on the values it would build (app/loop.py, app/tuning.py)
+    # the loop's own checks, on the values it would build (app/upper/loop.py, app/upper/tuning.py)
+    try:
         adm = {k.split(".", 1)[1]: v for k, v in out.items() if k.startswith("admittance.")}
         adm["compliant"] = adm.pop("mask")
         AdmittanceParams.from_paper_units(
@@ -320,7 +321,7 @@ def commands(
     field that differs (all when ``running`` is None), as the console's panel would send them.
 
     The admittance order and damping law travel in the one ``admittance`` command, so the law
-    gets one bumpless ramp (app/tuning.py) from what it runs to the preset, not two in a row.
+    gets one bumpless ramp (app/upper/tuning.py) from what it runs to the preset, not two in a row.
     ``skip`` names keys left as they run (an experiment keeps its own controllers and mask).
     """
     target = {k: v for k, v in preset.values if k not in skip}

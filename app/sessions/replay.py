@@ -4,7 +4,7 @@
 (``make_reader``: one chunk read and decoded per seek, a few ms in a 10-minute file,
 benchmarks/recording.py), in an unfinished one from a linear read held in memory (repair it
 for long files). :class:`ReplayRuntime` turns the tick at its play position into the same
-:class:`~app.messages.Snapshot` the live loop publishes (the platform pose from the face pose
+:class:`~app.upper.messages.Snapshot` the live loop publishes (the platform pose from the face pose
 and the geometry, exactly as the loop places it), so the console's scene and plots run
 unchanged. Nothing it is sent moves anything: every command is refused with the reason.
 """
@@ -22,10 +22,10 @@ import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
-from app.messages import Command, Snapshot
-from app.quaternions import rotation_wxyz
 from app.sessions import channels as C
 from app.sessions.reading import RecordingReadError, read_linear
+from app.upper.messages import Command, Snapshot
+from app.upper.quaternions import rotation_wxyz
 
 RATES = (0.25, 1.0, 4.0)
 REPLAY_REFUSAL = "this console replays a recording: controls that move the robot are disabled"
@@ -135,7 +135,7 @@ def recorded_geometry(metadata: dict):
 
 
 def recorded_cell(metadata: dict, geometry):
-    from app.world import DockingCell, Misalignment
+    from app.upper.world import DockingCell, Misalignment
 
     try:
         config = json.loads(metadata.get("run", {}).get("config", "{}"))

@@ -56,7 +56,7 @@ STEP_KEEPS = ("order", "damping", "alpha_form", "mask")
 def session_admittance(params):
     """``params`` (AdmittanceParams) with the active preset's admittance gains, for a run of
     the admittance law alone (no loop to tap): M_D, K_Dc, K_Pc, beta, gamma, force scale."""
-    from app.tuning import merged_admittance
+    from app.upper.tuning import merged_admittance
 
     preset = _active.preset
     if preset is None:
@@ -73,7 +73,7 @@ def apply_preset_at_start(loop, preset: Preset, skip: tuple[str, ...] = EXPERIME
     """Apply ``preset`` to a loop that has not ticked yet, through the loop's own command
     validation, and start on its values (no ramp: nothing has moved)."""
     from app.console.specs import params_view
-    from app.runtime import snapshot_of
+    from app.upper.runtime import snapshot_of
 
     running = params_view(snapshot_of(loop))
     for command in commands(preset, running, client="cli --preset", skip=skip):

@@ -3,8 +3,8 @@
 import numpy as np
 
 from app.experiments.adaptation import exciting_scenario, face_jacobian
-from app.reference import leg_reference
-from app.world import DockingCell
+from app.upper.reference import leg_reference
+from app.upper.world import DockingCell
 from robot.geometry import StewartGeometry
 
 G = StewartGeometry()

@@ -16,8 +16,8 @@ import pytest
 
 from app.console import build_console, make_server
 from app.console.pool import POOL_WORKERS, warm_pool
-from app.loop import LoopConfig
-from app.runtime import Runtime
+from app.upper.loop import LoopConfig
+from app.upper.runtime import Runtime
 
 _PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "fault_suite.py"
 if "fault_suite" not in sys.modules:  # as tests/app/test_faults.py loads it

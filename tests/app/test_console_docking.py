@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from app.console.docking_view import camera_preset, docking_markdown, misalignment
-from app.messages import Snapshot
+from app.upper.messages import Snapshot
 from robot.kinematics import matrix_to_pose
 
 

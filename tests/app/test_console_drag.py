@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from app.console.server import Console, RuntimeLike, TokenGate
-from app.messages import Snapshot
+from app.upper.messages import Snapshot
 from robot.geometry import StewartGeometry
 from robot.kinematics import matrix_to_pose
 

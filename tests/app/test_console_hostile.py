@@ -13,9 +13,9 @@ import pytest
 
 from app.console import build_console, make_server
 from app.console import whitelist as wl
-from app.loop import LoopConfig
-from app.messages import Command
-from app.runtime import Runtime
+from app.upper.loop import LoopConfig
+from app.upper.messages import Command
+from app.upper.runtime import Runtime
 
 _PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "fault_suite.py"
 if "fault_suite" not in sys.modules:  # as tests/app/test_faults.py loads it

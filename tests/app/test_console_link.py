@@ -11,7 +11,7 @@ import pytest
 
 from app.console.link_view import EMBEDDED_TEXT, REPLAY_TEXT, link_markdown, loss_fraction
 from app.lower.interface import LinkStatus, LowerError
-from app.messages import Snapshot
+from app.upper.messages import Snapshot
 
 UDP = LinkStatus(
     kind="udp",
@@ -66,8 +66,8 @@ def test_a_snapshot_carries_its_link_across_a_process_boundary():
 
 
 def test_snapshot_of_an_embedded_loop_reports_the_embedded_lower_computer():
-    from app.loop import DockingLoop, LoopConfig
-    from app.runtime import snapshot_of
+    from app.upper.loop import DockingLoop, LoopConfig
+    from app.upper.runtime import snapshot_of
 
     link = snapshot_of(DockingLoop(LoopConfig(scenario="hold"))).link
     assert link.kind == "embedded" and link.fault is None
@@ -77,9 +77,9 @@ def test_snapshot_of_an_embedded_loop_reports_the_embedded_lower_computer():
 def test_the_lower_computer_is_asked_every_tenth_of_a_second_and_at_once_on_a_fault(
     monkeypatch,
 ):
-    from app.loop import DockingLoop, LoopConfig
-    from app.messages import Command
-    from app.runtime import LINK_REFRESH_S, link_status
+    from app.upper.loop import DockingLoop, LoopConfig
+    from app.upper.messages import Command
+    from app.upper.runtime import LINK_REFRESH_S, link_status
 
     loop = DockingLoop(LoopConfig(scenario="hold", sensor_noise=False))
     calls = []
@@ -109,8 +109,8 @@ def test_the_lower_computer_is_asked_every_tenth_of_a_second_and_at_once_on_a_fa
 @pytest.fixture(scope="module")
 def console():
     from app.console import build_console, make_server
-    from app.loop import LoopConfig
-    from app.runtime import Runtime
+    from app.upper.loop import LoopConfig
+    from app.upper.runtime import Runtime
 
     runtime = Runtime(LoopConfig(scenario="hold", sensor_noise=False), speed=0.0)
     server = make_server("127.0.0.1", 0)

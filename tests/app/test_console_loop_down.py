@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from app.console import build_console, make_server
-from app.loop import LoopConfig
-from app.runtime import ProcessRuntime
+from app.upper.loop import LoopConfig
+from app.upper.runtime import ProcessRuntime
 
 _PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "fault_suite.py"
 if "fault_suite" not in sys.modules:  # as tests/app/test_faults.py loads it

@@ -8,7 +8,7 @@ import pytest
 
 from app.console.panels import ControlPanel
 from app.console.specs import PARAMS
-from app.messages import Snapshot
+from app.upper.messages import Snapshot
 
 
 class Clock:

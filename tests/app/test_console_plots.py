@@ -9,7 +9,7 @@ import pytest
 
 from app.console.plots import CHARTS, History, LivePlots, snapshot_row
 from app.console.status import status_markdown
-from app.messages import Snapshot
+from app.upper.messages import Snapshot
 
 
 class FakeGui:

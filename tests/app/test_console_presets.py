@@ -8,9 +8,9 @@ import pytest
 
 from app.console.sessions_panel import PresetPanel, SessionRefusal
 from app.console.specs import params_view
-from app.loop import LoopConfig
-from app.runtime import Runtime
 from app.sessions import presets as P
+from app.upper.loop import LoopConfig
+from app.upper.runtime import Runtime
 
 
 @pytest.fixture(scope="module")
@@ -149,10 +149,10 @@ def test_a_recording_name_is_a_plain_file_name_and_a_watcher_cannot_record(recor
 
 def test_the_audit_trail_names_the_sender_and_the_lease_holder(server, runtime, tmp_path):
     from app.console.server import build_console
-    from app.messages import Command
     from app.sessions import channels as C
     from app.sessions.loop_tap import RECORD_START, RECORD_STOP
     from app.sessions.reading import read_linear
+    from app.upper.messages import Command
 
     server.gui.reset()
     console = build_console(

@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 from app.console.specs import PARAMS, ConsoleInputError
-from app.loop import DockingLoop, LoopConfig
-from app.messages import Command
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
 
 
 def _ends(iv, step: float) -> list[float]:

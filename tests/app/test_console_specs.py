@@ -16,7 +16,7 @@ from app.console.specs import (
     params_view,
     same_value,
 )
-from app.messages import Snapshot
+from app.upper.messages import Snapshot
 
 CRAFTED = (math.nan, math.inf, -math.inf, "1.5", b"1", None, True, [1.0], {"v": 1})
 

@@ -10,8 +10,8 @@ import pytest
 
 from app.console.readout import newest_step, readout_markdown
 from app.console.strip import FIELDS, LiveStrip, followed_axis, strip_row
-from app.messages import Command, Snapshot
-from app.step_watch import StepReadout
+from app.upper.messages import Command, Snapshot
+from app.upper.step_watch import StepReadout
 
 
 class FakeGui:

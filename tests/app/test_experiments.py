@@ -10,7 +10,7 @@ from app.cli import main
 from app.experiments import docking, tracking
 from app.experiments.link_summary import link_block
 from app.lower.interface import LinkStatus
-from app.world import Misalignment
+from app.upper.world import Misalignment
 
 
 def test_tracking_arsmc_beats_the_inverse_dynamics_baseline_by_40_percent():

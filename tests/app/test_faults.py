@@ -1,6 +1,6 @@
 """Fault injection into the loop: every case reaches the safe state, no unsafe leg command
 reaches the plant (benchmarks/fault_suite.py holds the cases and the independent monitor), and
-the safety layer's pieces (app/safety.py) do their maths."""
+the safety layer's pieces (app/lower/safety.py) do their maths."""
 
 from __future__ import annotations
 
@@ -12,9 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.loop import DockingLoop, LoopConfig
-from app.messages import Command
-from app.safety import (
+from app.lower.safety import (
     GateLimits,
     OverrunWatchdog,
     SafetyError,
@@ -25,6 +23,8 @@ from app.safety import (
     hold_lengths,
     state_violation,
 )
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
 from robot.geometry import StewartGeometry
 
 _PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "fault_suite.py"
@@ -71,7 +71,7 @@ def test_summary_line_counts_cases_ticks_and_worst_latency():
     assert "2 ticks for data faults" in line and "1 for E-stop" in line
 
 
-# -- app/safety.py -------------------------------------------------------------------------
+# -- app/lower/safety.py -------------------------------------------------------------------------
 G = StewartGeometry()
 P = SafetyParams()
 LIM = GateLimits.for_geometry(G, P)

@@ -1,5 +1,5 @@
 """app/lower/gated_arsmc.py's fused substep against the general path it short-cuts: the gate's
-definitions (app.safety) around control.arsmc.arsmc_step. It may answer OK only where the
+definitions (app.lower.safety) around control.arsmc.arsmc_step. It may answer OK only where the
 general path lets the same forces through, and then with exactly its forces and state."""
 
 import warnings
@@ -7,10 +7,10 @@ import warnings
 import numpy as np
 import pytest
 
-from app.loop import DockingLoop, LoopConfig
 from app.lower.gated_arsmc import OK, gated_arsmc
-from app.messages import Command
-from app.safety import GateLimits, SafetyParams, gate_violation, substep_violation
+from app.lower.safety import GateLimits, SafetyParams, gate_violation, substep_violation
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
 from control.arsmc import ArsmcParams, ArsmcState, arsmc_step, kernel_gains
 from control.errors import ControlError
 from robot.geometry import StewartGeometry

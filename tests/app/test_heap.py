@@ -1,4 +1,4 @@
-"""Heap upkeep of the console process (app/heap.py): a full collection after connections left,
+"""Heap upkeep of the console process (app/upper/heap.py): a full collection after connections left,
 then malloc_trim; the startup objects frozen out of the collector's way while it runs."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import weakref
 
 import pytest
 
-from app import heap
-from app.heap import HeapKeeper
+from app.upper import heap
+from app.upper.heap import HeapKeeper
 
 
 class Cycle:

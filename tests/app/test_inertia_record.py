@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from app.experiments.tracking import inertia_at_bound_pct
-from app.loop import DockingLoop, LoopConfig
-from app.messages import Command
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
 from control.arsmc import ArsmcParams
 from robot.geometry import StewartGeometry
 from robot.nominal import NominalModel

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from app.injection import InjectionError, WrenchInjector
+from app.upper.injection import InjectionError, WrenchInjector
 
 W = np.array([20.0, 0.0, 0.0, 0.0, 0.0, 2.0])
 

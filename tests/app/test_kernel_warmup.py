@@ -22,8 +22,8 @@ import importlib, json, pkgutil
 from numba.core.registry import CPUDispatcher
 import numpy as np
 import app, control, robot
-from app.loop import DockingLoop, LoopConfig
-from app.messages import Command
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
 
 def dispatchers():
     found = {}

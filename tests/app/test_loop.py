@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from app.loop import DockingLoop, LoopConfig, LoopError
-from app.messages import Command
+from app.upper.loop import DockingLoop, LoopConfig, LoopError
+from app.upper.messages import Command
 from robot.sensor import SensorSample
 
 
@@ -142,7 +142,7 @@ def test_fused_sensing_and_admittance_leave_the_loop_as_the_two_calls(monkeypatc
     """The loop's compiled sensing + FVDAC call (control/sensed_admittance.py) against the
     two calls it replaces, over the tare, the approach, a gain change ramped in and the first
     contacts: every tick record, the plant state and both controller states equal to the bit."""
-    import app.loop as loop_module
+    import app.upper.loop as loop_module
 
     def run():
         loop = DockingLoop(LoopConfig(scenario="docking"))

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.loop import DockingLoop, LoopConfig
 from app.lower.embedded import EmbeddedLower
 from app.lower.interface import LegCommand, LinkStatus, LowerError
-from app.messages import Command
-from app.world import DockingCell
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
+from app.upper.world import DockingCell
 from robot.geometry import StewartGeometry
 from robot.kinematics import forward_kinematics
 
@@ -52,7 +52,7 @@ def test_the_upper_computer_runs_the_same_with_a_lower_computer_it_was_handed():
 
 def test_the_upper_computer_module_imports_nothing_of_the_plant():
     script = (
-        "import json, sys; import app.loop; print(json.dumps([m for m in sys.modules if m in "
+        "import json, sys; import app.upper.loop; print(json.dumps([m for m in sys.modules if m in "
         "('robot.plant', 'robot.contact', 'robot.nominal', 'robot.closed_chain', "
         "'app.lower.embedded', 'app.lower.substep_kernel', 'pinocchio')]))"
     )

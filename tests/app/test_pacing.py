@@ -4,7 +4,7 @@ import itertools
 
 import pytest
 
-from app.pacing import Pacer
+from app.upper.pacing import Pacer
 
 
 class FakeClock:

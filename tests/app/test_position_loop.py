@@ -5,12 +5,12 @@ to a docking run without compliance."""
 import numpy as np
 import pytest
 
-from app.loop import DockingLoop, LoopConfig
 from app.lower.gated_arsmc import OK
 from app.lower.gated_position import gated_position
-from app.messages import Command
-from app.safety import GateLimits, SafetyParams, gate_violation, substep_violation
-from app.world import Misalignment
+from app.lower.safety import GateLimits, SafetyParams, gate_violation, substep_violation
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
+from app.upper.world import Misalignment
 from control.errors import ControlError
 from control.position_servo import (
     PositionServoParams,

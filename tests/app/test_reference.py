@@ -1,11 +1,11 @@
-"""app/reference.py: the compiled leg reference against the numpy one, and its invariants."""
+"""app/upper/reference.py: the compiled leg reference against the numpy one, and its invariants."""
 
 import math
 
 import numpy as np
 import pytest
 
-from app.reference import checked_leg_reference, leg_reference, leg_reference_numpy
+from app.upper.reference import checked_leg_reference, leg_reference, leg_reference_numpy
 from robot.errors import RobotError
 from robot.geometry import StewartGeometry
 from robot.kinematics import inverse_kinematics, matrix_to_pose, pose_to_matrix

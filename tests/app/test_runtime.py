@@ -5,9 +5,9 @@ import time
 import numpy as np
 import pytest
 
-from app.loop import DockingLoop, LoopConfig
-from app.messages import Command
-from app.runtime import ProcessRuntime, Runtime, loop_params
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
+from app.upper.runtime import ProcessRuntime, Runtime, loop_params
 
 
 def _wait(predicate, timeout=30.0):

@@ -1,4 +1,4 @@
-"""The compiled fast path of app/safety.py against the plain definitions of the checks.
+"""The compiled fast path of app/lower/safety.py against the plain definitions of the checks.
 
 The reference functions below are the numpy definitions the gate had before the fast path
 (with the one fix that an unconvertible input, e.g. a string, is a non-finite command rather
@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from app import safety
-from app.safety import (
+from app.lower import safety
+from app.lower.safety import (
     GateLimits,
     SafetyParams,
     gate_violation,

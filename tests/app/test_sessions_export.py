@@ -8,10 +8,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from app.cli import main
-from app.loop import LoopConfig
-from app.messages import Command
-from app.runtime import Runtime
 from app.sessions.loop_tap import RECORD_START, RECORD_STOP
+from app.upper.loop import LoopConfig
+from app.upper.messages import Command
+from app.upper.runtime import Runtime
 
 
 @pytest.fixture(scope="module")

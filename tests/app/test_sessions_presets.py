@@ -8,12 +8,12 @@ import pytest
 
 from app.cli import main
 from app.console.specs import params_view, same_value
-from app.loop import DockingLoop, LoopConfig
-from app.messages import Command
-from app.runtime import snapshot_of
 from app.sessions import presets as P
 from app.sessions.session import EXPERIMENT_KEEPS, apply_preset_at_start
-from app.tuning import GAIN_RAMP_TICKS
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
+from app.upper.runtime import snapshot_of
+from app.upper.tuning import GAIN_RAMP_TICKS
 
 
 def _tuned() -> P.Preset:
@@ -114,7 +114,7 @@ def test_loading_into_the_loop_goes_through_its_commands_and_ramps_in():
         loop.tick()
         k_p.append(loop.admittance.params.K_Pc[0] / 1e3)
     steps = np.diff(k_p)
-    # a ramp 8 -> 4 N/mm over GAIN_RAMP_TICKS ticks (app/tuning.py), never a jump
+    # a ramp 8 -> 4 N/mm over GAIN_RAMP_TICKS ticks (app/upper/tuning.py), never a jump
     assert np.all(steps <= 1e-12)
     assert np.max(-steps) <= 4.0 / GAIN_RAMP_TICKS + 1e-9
     assert np.isclose(k_p[-1], 4.0)

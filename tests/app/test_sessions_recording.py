@@ -13,13 +13,13 @@ import pytest
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
-from app.loop import LoopConfig
-from app.messages import Command
-from app.runtime import ProcessRuntime, Runtime
 from app.sessions import channels as C
 from app.sessions.loop_tap import RECORD_START, RECORD_STOP
 from app.sessions.reading import info, read_linear, repair
 from app.sessions.recorder import Recorder, RecorderParams, RecordingError
+from app.upper.loop import LoopConfig
+from app.upper.messages import Command
+from app.upper.runtime import ProcessRuntime, Runtime
 
 
 @pytest.fixture(scope="module")

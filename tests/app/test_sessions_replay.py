@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from app.console.server import build_console
-from app.loop import LoopConfig
-from app.messages import Command
-from app.runtime import Runtime
 from app.sessions.loop_tap import RECORD_START, RECORD_STOP
 from app.sessions.replay import REPLAY_REFUSAL, ReplayRuntime
+from app.upper.loop import LoopConfig
+from app.upper.messages import Command
+from app.upper.runtime import Runtime
 
 _SAME = ("face_pose", "planned_face_pose", "leg_lengths", "leg_forces", "x_e", "alpha", "damping")
 

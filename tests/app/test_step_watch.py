@@ -1,4 +1,4 @@
-"""The step-response readout (app/step_watch.py) on the real loop and on synthetic records."""
+"""The step-response readout (app/upper/step_watch.py) on the real loop and on synthetic records."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from app.loop import DockingLoop, LoopConfig
-from app.messages import Command
-from app.step_watch import StepWatch
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
+from app.upper.step_watch import StepWatch
 from control.admittance import AdmittanceParams
 from control.errors import ParameterError
 from control.step_metrics import step_metrics
@@ -60,7 +60,7 @@ def test_readout_of_a_20_n_step_matches_step_metrics_on_the_tick_records(stepped
 
 
 def test_snapshot_carries_the_readouts(stepped):
-    from app.runtime import snapshot_of
+    from app.upper.runtime import snapshot_of
 
     loop, _ = stepped
     snap = snapshot_of(loop)

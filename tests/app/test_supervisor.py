@@ -13,10 +13,10 @@ import time
 
 import pytest
 
-from app.loop import LoopConfig
-from app.messages import Command, Snapshot
-from app.runtime import ProcessRuntime, Runtime
-from app.supervisor import (
+from app.upper.loop import LoopConfig
+from app.upper.messages import Command, Snapshot
+from app.upper.runtime import ProcessRuntime, Runtime
+from app.upper.supervisor import (
     LOOP_DOWN_FAULT,
     LoopDown,
     LoopHealth,
@@ -171,8 +171,8 @@ def test_a_hung_loop_process_is_found_killed_and_latched(isolated):
 _ORPHAN = textwrap.dedent(
     """
     import os, sys
-    from app.loop import LoopConfig
-    from app.runtime import ProcessRuntime
+    from app.upper.loop import LoopConfig
+    from app.upper.runtime import ProcessRuntime
     rt = ProcessRuntime(LoopConfig(scenario="hold"), speed=1.0)
     rt.start()
     print(rt.pid, flush=True)

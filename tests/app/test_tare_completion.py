@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.loop import DockingLoop, LoopConfig
-from app.messages import Command
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
 from robot.plant_params import TruePlantParams
 
 

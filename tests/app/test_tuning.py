@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from app.tuning import blended_admittance, merged_admittance
+from app.upper.tuning import blended_admittance, merged_admittance
 from control.admittance import AdmittanceParams
 from control.errors import ParameterError
 
@@ -39,9 +39,9 @@ def test_blend_end_points_and_midpoint():
 def test_a_gain_changed_again_mid_ramp_continues_from_where_the_law_is():
     """A slider drag sends one value after another: each ramp starts from the coefficients
     the law uses now, so K_Dc moves by at most one ramp increment per tick, never jumps."""
-    from app.loop import DockingLoop, LoopConfig
-    from app.messages import Command
-    from app.tuning import GAIN_RAMP_TICKS
+    from app.upper.loop import DockingLoop, LoopConfig
+    from app.upper.messages import Command
+    from app.upper.tuning import GAIN_RAMP_TICKS
 
     loop = DockingLoop(LoopConfig())
     loop.submit(Command.make("run"))

@@ -71,8 +71,8 @@ def browser():
 
 
 def make_runtime():
-    """The real runtime loop (app/runtime.py), as ``stewart-dock console`` builds it."""
-    from app.runtime import Runtime
+    """The real runtime loop (app/upper/runtime.py), as ``stewart-dock console`` builds it."""
+    from app.upper.runtime import Runtime
 
     return Runtime()
 

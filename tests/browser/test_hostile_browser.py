@@ -14,9 +14,9 @@ from conftest import PAGE_TIMEOUT_MS, wait_until
 
 from app.console import build_console, make_server
 from app.console import whitelist as wl
-from app.loop import LoopConfig
-from app.messages import Command
-from app.runtime import Runtime
+from app.upper.loop import LoopConfig
+from app.upper.messages import Command
+from app.upper.runtime import Runtime
 
 _PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "fault_suite.py"
 _spec = importlib.util.spec_from_file_location("fault_suite", _PATH)

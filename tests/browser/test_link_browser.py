@@ -60,8 +60,8 @@ def test_the_embedded_lower_computer_is_named_on_the_page(embedded, browser):
 @pytest.fixture(scope="module")
 def udp():
     from app.link.robot_options import RobotOptions
-    from app.loop import LoopConfig
-    from app.runtime import Runtime
+    from app.upper.loop import LoopConfig
+    from app.upper.runtime import Runtime
 
     lower_port, upper_port = free_port(), free_port()
     lower = LowerSimChild(lower_port, upper_port, scenario="hold")

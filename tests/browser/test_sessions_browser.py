@@ -8,11 +8,11 @@ import pytest
 from conftest import click_button, click_tab, control_id, node_position, open_console, wait_until
 
 from app.console import build_console, make_server
-from app.loop import LoopConfig
-from app.messages import Command
-from app.runtime import Runtime
 from app.sessions.loop_tap import RECORD_START, RECORD_STOP
 from app.sessions.replay import ReplayRuntime
+from app.upper.loop import LoopConfig
+from app.upper.messages import Command
+from app.upper.runtime import Runtime
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ import pytest
 from conftest import click_tab, control_id, make_runtime, open_console, wait_until
 
 from app.console import build_console, make_server
-from app.messages import Command
+from app.upper.messages import Command
 
 VIEWPORT = {"width": 1600, "height": 1000}
 # two software-rendered pages (SwiftShader) at 1600x1000 on a shared 2-core machine: a click
@@ -197,7 +197,7 @@ class Watch:
 
 def test_k_dc_slider_drag_reaches_the_loop_bumpless_and_every_browser_shows_it(app, page, other):
     from app.console.specs import params_view
-    from app.tuning import GAIN_RAMP_TICKS
+    from app.upper.tuning import GAIN_RAMP_TICKS
 
     runtime, _console, _ = app
     try:

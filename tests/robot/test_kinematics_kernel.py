@@ -1,6 +1,6 @@
 """Compiled kinematics kernels against the numpy reference of robot.kinematics and
 robot.reachability, and the leg rates they give against finite differences of the lengths.
-(The whole compiled leg reference against app.reference.leg_reference_numpy:
+(The whole compiled leg reference against app.upper.reference.leg_reference_numpy:
 tests/app/test_reference.py.)"""
 
 from __future__ import annotations

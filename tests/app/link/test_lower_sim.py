@@ -17,9 +17,9 @@ import pytest
 from app.link.protocol import Fault
 from app.link.realtime import freeze_heap, realtime
 from app.link.remote_lower import RemoteLower
-from app.loop import DockingLoop, LoopConfig
-from app.messages import Command
-from app.world import Misalignment
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command
+from app.upper.world import Misalignment
 from robot.geometry import StewartGeometry
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

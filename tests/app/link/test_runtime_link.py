@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from app.link.robot_options import RobotOptions
-from app.loop import LoopConfig
-from app.messages import Command
-from app.runtime import Runtime
+from app.upper.loop import LoopConfig
+from app.upper.messages import Command
+from app.upper.runtime import Runtime
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from lowersim_harness import LowerSimChild, free_port

@@ -1,6 +1,6 @@
 """What crosses the boundary of the runtime loop: commands in, snapshots out.
 
-The loop (app/runtime.py) owns the plant and every controller state. Anything else (the viser
+The loop (app/upper/runtime.py) owns the plant and every controller state. Anything else (the viser
 console callbacks, a test, a headless experiment) only builds :class:`Command` values and
 submits them; the loop validates and applies them at the next tick boundary, and publishes an
 immutable :class:`Snapshot` after each tick. Both are plain frozen dataclasses of tuples and
@@ -63,7 +63,7 @@ class Snapshot:
 
     tick: int = 0
     t: float = 0.0
-    heartbeat: int = 0  # the loop owner's cycle count, paused cycles too (app/supervisor.py)
+    heartbeat: int = 0  # the loop owner's cycle count, paused cycles too (app/upper/supervisor.py)
     run_state: str = "paused"
     scenario: str = "hold"
     faults: tuple[str, ...] = ()
@@ -99,7 +99,7 @@ class Snapshot:
     contact_force_max: float = 0.0
     pin_depths: Vec6 = ZERO6
     params: tuple[tuple[str, object], ...] = field(default_factory=tuple)
-    # step-response readout (app/step_watch.py): the last closed ones (StepReadout), and
+    # step-response readout (app/upper/step_watch.py): the last closed ones (StepReadout), and
     # (t_step [s], axis) of the response being recorded, or None
     step_readouts: tuple = ()
     step_active: tuple | None = None

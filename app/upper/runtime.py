@@ -3,13 +3,13 @@ process (the console's default; ``--in-process`` for the thread), behind one int
 ``submit``, ``latest``, ``start``, ``stop``, ``health``, ``restart``.
 
 The loop owner (the thread, or the child process) is the only code that touches the plant and
-the controllers. Callers submit :class:`~app.messages.Command` values, applied at the next tick
-boundary, and read the newest immutable :class:`~app.messages.Snapshot`. A thread inside the
-viser process jitters (DESIGN.md section 3: p99 7-14 ms at 200 Hz), so the same loop can run in
-a child process; both publish the same snapshots, and sim time is exact in both.
+the controllers. Callers submit :class:`~app.upper.messages.Command` values, applied at the next
+tick boundary, and read the newest immutable :class:`~app.upper.messages.Snapshot`. A thread
+inside the viser process jitters (DESIGN.md section 3: p99 7-14 ms at 200 Hz), so the same loop
+can run in a child process; both publish the same snapshots, and sim time is exact in both.
 
-Both are supervised (app/supervisor.py): each cycle carries a heartbeat; a loop that exited or
-hung is latched as down, its commands are refused with :class:`~app.supervisor.LoopDown` and
+Both are supervised (app/upper/supervisor.py): each cycle carries a heartbeat; a loop that exited or
+hung is latched as down, its commands are refused with :class:`~app.upper.supervisor.LoopDown` and
 its snapshot reports the fault until ``restart()`` starts a clean loop. The child process
 stops by itself when its parent is gone (its parent pid changes, or a pipe to it closes), on
 SIGTERM or SIGHUP, and ignores SIGINT (the console, which gets Ctrl-C too, stops it).
@@ -29,13 +29,13 @@ import weakref
 
 import numpy as np
 
-from app.loop import DockingLoop, LoopConfig
 from app.lower.interface import LinkStatus
-from app.messages import Command, Snapshot
-from app.pacing import Pacer, PacingStats
-from app.quaternions import rotation_wxyz
 from app.sessions.loop_tap import SessionTap
-from app.supervisor import (
+from app.upper.loop import DockingLoop, LoopConfig
+from app.upper.messages import Command, Snapshot
+from app.upper.pacing import Pacer, PacingStats
+from app.upper.quaternions import rotation_wxyz
+from app.upper.supervisor import (
     LoopDown,
     LoopHealth,
     SupervisorPolicy,
@@ -44,7 +44,7 @@ from app.supervisor import (
     describe_exit,
     down_snapshot,
 )
-from app.world import DockingCell
+from app.upper.world import DockingCell
 from robot.geometry import StewartGeometry
 
 _DEG = math.degrees(1.0)

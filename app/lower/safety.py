@@ -46,7 +46,7 @@ class SafetyParams:
 
     Attributes:
         stroke_margin: fraction of the half stroke kept free at each end for commanded leg
-            lengths [-] (the reference pose gate of app/loop.py uses a wider one, so this gate
+            lengths [-] (the reference pose gate of app/upper/loop.py uses a wider one, so this gate
             is the last line, not the first).
         overrun_limit: control ticks in a row that start a whole period late before the loop
             holds [-].

@@ -114,7 +114,7 @@ class StepWatch:
         return None if op is None or op.get("axis") is None else (op["t0"], op["axis"])
 
     def observe(self, record, params) -> StepReadout | None:
-        """One tick's ``record`` (app/loop_config.TickRecord) under admittance ``params``;
+        """One tick's ``record`` (app/upper/loop_config.TickRecord) under admittance ``params``;
         returns the readout closed at this tick, if any."""
         t = float(record.t)
         w = np.array(record.wrench_injected, dtype=float)

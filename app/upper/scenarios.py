@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.world import DockingCell
+from app.upper.world import DockingCell
 from control.trajectory import QuinticTrajectory
 
 SCENARIO_NAMES = ("hold", "response", "tracking", "docking")

@@ -1,5 +1,5 @@
 """Whether the loop is alive: the heartbeat watchdog and the latched verdict both runtimes
-(app/runtime.py, a thread or a child process) give the console.
+(app/upper/runtime.py, a thread or a child process) give the console.
 
 The loop owner numbers every cycle in ``Snapshot.heartbeat`` (paused cycles too). The
 supervisor declares the loop
@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from app.messages import Snapshot
+from app.upper.messages import Snapshot
 
 LOOP_DOWN_FAULT = "loop_down"
 RESTART_HINT = "press 'Restart loop' to start a clean one"

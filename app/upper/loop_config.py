@@ -10,8 +10,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from app.safety import SafetyParams
-from app.world import Misalignment
+from app.lower.safety import SafetyParams
+from app.upper.world import Misalignment
 
 MOTION_CONTROLLERS = ("arsmc", "inverse-dynamics", "position")
 

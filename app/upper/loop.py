@@ -13,9 +13,10 @@ Per tick (sim time exact: ``control_dt`` per tick, ``n_sub`` plant substeps of `
 3. FVDAC (control/admittance) turns Q_i into the compliant offset x_e (masked axes stiff);
    in the common case (no tare, no gain ramp, no hold) stages 2 and 3 are one compiled call
    (control/sensed_admittance.py) with the same numbers as the two;
-4. the planned face trajectory (+) x_e -> platform reference -> leg references (app/reference);
-   the reference pose is gated by the reachability check (robot/reachability), computed in
-   the same compiled call as the reference (app.reference.checked_leg_reference);
+4. the planned face trajectory (+) x_e -> platform reference -> leg references
+   (app/upper/reference); the reference pose is gated by the reachability check
+   (robot/reachability), computed in the same compiled call as the reference
+   (app.upper.reference.checked_leg_reference);
 5. the leg references go down as a ``LegCommand`` (mode "estop" while the E-stop is latched,
    "hold" after an internal error of the upper computer, else "run"), with the injected
    wrench's samples of the period; the lower computer runs its ``n_sub`` substeps (output
@@ -28,7 +29,7 @@ Faults never crash the loop: bad sensor data, an unreachable reference or a dive
 latch a named fault and the robot holds its measured pose. Sensor data is never replaced by a
 zero wrench (that would read as "no contact").
 
-The safety layer's output gate (app/safety.py) is the lower computer's: every substep the
+The safety layer's output gate (app/lower/safety.py) is the lower computer's: every substep the
 measured legs and the leg reference are gated before the controller runs, its forces after;
 a violation latches ``gate_*`` / ``leg_*`` there (and here) and the last-resort leg servo hold
 replaces the controller until a reset or a cleared E-stop. ``note_overruns`` (called by the
@@ -48,15 +49,15 @@ from dataclasses import replace
 
 import numpy as np
 
-from app.injection import InjectionError, WrenchInjector
-from app.loop_config import MOTION_CONTROLLERS, LoopConfig, LoopError, TickRecord
 from app.lower.interface import LegCommand, LowerComputer, LowerError, Measured
-from app.reference import LegReference, checked_leg_reference, leg_reference
-from app.safety import OverrunWatchdog, backoff_offset
-from app.scenarios import Scenario, ScenarioError, make
-from app.step_watch import StepWatch
-from app.tuning import GAIN_RAMP_TICKS, blended_admittance, merged_admittance
-from app.world import DockingCell
+from app.lower.safety import OverrunWatchdog, backoff_offset
+from app.upper.injection import InjectionError, WrenchInjector
+from app.upper.loop_config import MOTION_CONTROLLERS, LoopConfig, LoopError, TickRecord
+from app.upper.reference import LegReference, checked_leg_reference, leg_reference
+from app.upper.scenarios import Scenario, ScenarioError, make
+from app.upper.step_watch import StepWatch
+from app.upper.tuning import GAIN_RAMP_TICKS, blended_admittance, merged_admittance
+from app.upper.world import DockingCell
 from control.admittance import AdmittanceController, AdmittanceParams
 from control.arsmc import ArsmcParams
 from control.errors import ControlError, SensorDataError
@@ -251,7 +252,7 @@ class DockingLoop:
         m = self.lower.measure()
         face = matrix_to_pose(m.p + m.R.dot(self._face_offset), m.R)
         if scenario.name == "hold":
-            from app.scenarios import hold
+            from app.upper.scenarios import hold
 
             return replace(hold(self.cell, face), mask=scenario.mask)
         off = face - scenario.start_face_pose
@@ -438,7 +439,7 @@ class DockingLoop:
             self._adm_ramp = None
 
     def _ramp_admittance(self) -> None:
-        """Move the law's coefficients toward the operator's new ones (app/tuning.py)."""
+        """Move the law's coefficients toward the operator's new ones (app/upper/tuning.py)."""
         if self._adm_ramp is None:
             return
         old, new, start = self._adm_ramp
@@ -477,7 +478,7 @@ class DockingLoop:
 
     def note_overruns(self, missed_periods: int) -> None:
         """Called by the loop's owner before a tick that skipped ``missed_periods`` periods
-        (app/pacing.py); ``overrun_limit`` late ticks in a row latch 'tick_overrun'."""
+        (app/upper/pacing.py); ``overrun_limit`` late ticks in a row latch 'tick_overrun'."""
         missed = int(missed_periods) if self.run_state == "running" else 0
         if self.overrun_watchdog.observe(missed):
             self._fault("tick_overrun")
@@ -490,7 +491,7 @@ class DockingLoop:
                 raise ValueError("the robot is still moving: clear once it is at rest")
             p, R = self._pose()
             face = matrix_to_pose(p + R @ self.geometry.face_in_platform, R)
-            from app.scenarios import hold
+            from app.upper.scenarios import hold
 
             self._start(replace(hold(self.cell, face), mask=self.scenario.mask), resume=True)
             self.run_state = "paused"
@@ -681,7 +682,7 @@ class DockingLoop:
             return self._hold_reference(self.hold_pose)
         x_d, v_d, a_d = plan
         x_e, x_e_dot = (self._last_x_e(), _ZERO6) if adm is None else (adm.x_e, adm.x_e_dot)
-        # x_e'' is not fed forward: see app/reference.py
+        # x_e'' is not fed forward: see app/upper/reference.py
         margin = self.config.reference_margin
         ref, reachable = checked_leg_reference(g, x_d, v_d, a_d, x_e, x_e_dot, _ZERO6, margin)
         if not reachable:
