@@ -201,7 +201,10 @@ class RemoteLower:
             elif command.mode == "run" and not rules.armed and self._auto_arm:
                 self._try_arm()
             before = rules.newest
-            state = self.link.exchange(command)
+            try:
+                state = self.link.exchange(command)
+            except LinkError as exc:  # e.g. a non-finite reference the datagram cannot carry
+                raise RemoteLowerError(f"command not sent: {exc}") from None
             self.periods += 1
             if state is before:  # lost or late: wait for it (a tick is one new measurement)
                 state = self._wait_new(before)

@@ -182,3 +182,19 @@ def test_a_watchdog_trip_before_the_first_arm_is_cleared_by_it(pair):
     _trip(remote)  # once armed, a trip latches until the operator re-arms
     m = _run(remote, HOME, 10)
     assert m.drive == "hold" and remote.status().fault == "link_timeout"
+
+
+def test_a_non_finite_reference_is_a_lower_error_and_nothing_is_sent(pair):
+    """The loop catches LowerError (a fault, then a hold); a link error escaping period()
+    would end the tick. A NaN reference cannot be encoded: refused before the socket."""
+    lower, remote = pair
+    _run(remote, HOME, 5)
+    before = lower.rules.counts().applied
+    bad = np.array(HOME)
+    bad[2] = np.nan
+    with pytest.raises(LowerError, match="command not sent"):
+        remote.period(LegCommand(bad, ZERO, ZERO), None)
+    m = _run(remote, HOME, 5)  # the link goes on
+    assert m.drive == "run"
+    assert lower.rules.counts().applied >= before + 3
+    assert all(np.all(np.isfinite(end)) for end in lower.ends)
