@@ -101,6 +101,7 @@ class RemoteLower:
         self._measured: Measured | None = None
         self._measured_of: State | None = None
         self._t0_ns: int | None = None
+        self._status_cache: tuple[float, LinkStatus] | None = None  # (time.monotonic, status)
         self._fk_failed = False
         self._injection_refused = False
         self._auto_arm = True  # the next RUN period arms (a run's first one, after a pause)
@@ -333,7 +334,22 @@ class RemoteLower:
             return INJECTION_REFUSED
         return self.rules.fault
 
+    STATUS_EVERY_S = 0.1  # [s] the counters and RTT percentiles are recomputed this often
+
     def status(self) -> LinkStatus:
+        """The link's status; a new fault shows at once, the counters and RTT percentiles
+        are at most ``STATUS_EVERY_S`` old (the loop asks every period, and percentiles over
+        the 4000-sample RTT window cost ~0.35 ms: 7 % of a period if computed each time)."""
+        now = time.monotonic()
+        cached = self._status_cache
+        if cached is not None and now - cached[0] < self.STATUS_EVERY_S:
+            if cached[1].fault == self.fault:
+                return cached[1]
+        status = self._current_status()
+        self._status_cache = (now, status)
+        return status
+
+    def _current_status(self) -> LinkStatus:
         c = self.counts()
         rtt = np.asarray(c.rtt_us, dtype=float) * 1e-3
         p50, p99 = (float(np.percentile(rtt, q)) for q in (50, 99)) if rtt.size else (0.0, 0.0)
@@ -361,7 +377,7 @@ class RemoteLower:
     def summary(self) -> dict:
         """The link block of a run's summary.json: this side's datagrams and rules' counts,
         RTT percentiles, and the lower computer's own counters from its newest State."""
-        s, c, newest = self.status(), self.counts(), self.rules.newest
+        s, c, newest = self._current_status(), self.counts(), self.rules.newest
         return {
             "robot": "udp",
             "lower": s.peer,

@@ -560,8 +560,10 @@ class DockingLoop:
                 self._fault(name)
             self._lower_faults_seen = len(faults)
         fault = self.lower.status().fault
-        if fault is not None and f"link_{fault}" not in self.faults:
-            self._fault(f"link_{fault}")
+        if fault is not None:
+            name = fault if fault.startswith("link_") else f"link_{fault}"  # never link_link_
+            if name not in self.faults:
+                self._fault(name)
 
     def _scheduled(self, t: float) -> None:
         while self._pending_injections and self._pending_injections[0].t <= t + 1e-12:

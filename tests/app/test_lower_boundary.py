@@ -219,3 +219,16 @@ def test_a_lower_computer_that_cannot_be_reset_starts_where_the_robot_stands():
     with pytest.raises(ValueError, match=r"stands .* mm"):
         loop.load_scenario("docking")  # 4 mm off its start: refused, nothing changed
     assert (loop.scenario, loop.tick_count) == before and loop.lower.drive == "run"
+
+
+def test_a_link_fault_already_named_link_is_latched_under_its_own_name():
+    """UpperRules names its watchdog trip ``link_timeout``: latched as that, not link_link_."""
+    config = LoopConfig(scenario="tracking", sensor_noise=False)
+    lower = _LinkLower(DockingCell(geometry=G, misalignment=config.misalignment))
+    loop = DockingLoop(config, lower=lower)
+    loop.submit(Command.make("run"))
+    for _ in range(10):
+        loop.tick()
+    lower.link_fault = "link_timeout"
+    loop.tick()
+    assert loop.faults == ["link_timeout"] and loop.run_state == "fault"

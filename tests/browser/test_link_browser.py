@@ -133,7 +133,7 @@ def test_over_udp_the_page_shows_the_peer_a_moving_rtt_then_the_fault_and_the_re
         shown_after = time.monotonic() - killed
         if not clean:  # left paused after the clears: a paused loop latches it once it runs
             click_button(page, "Run")
-        wait_until(lambda: "link_link_timeout" in runtime.latest().faults, 10, message="latched")
+        wait_until(lambda: "link_timeout" in runtime.latest().faults, 10, message="latched")
         print(
             f"link fault shown {shown_after:.3f} s after the kill; {abs(spurious)} spurious "
             "link faults cleared before"
@@ -142,9 +142,9 @@ def test_over_udp_the_page_shows_the_peer_a_moving_rtt_then_the_fault_and_the_re
         if clean:
             assert shown_after <= 1.0, f"the link fault showed {shown_after:.2f} s after the kill"
         body = _body(page)
-        assert "FAULT" in body and "link_link_timeout" in body  # among the loop's faults
+        assert "FAULT" in body and "link_timeout" in body  # among the loop's faults
         snap = runtime.latest()
-        assert snap.run_state == "fault" and "link_link_timeout" in snap.faults
+        assert snap.run_state == "fault" and "link_timeout" in snap.faults
         click_button(page, "Clear E-stop")  # re-arming needs States from the lower computer
         refusal = "clear_estop: cannot arm: no State from the lower computer"
         wait_until(lambda: refusal in _body(page), 10, message="the clear refused on the page")
