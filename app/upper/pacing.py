@@ -30,6 +30,9 @@ class Pacer:
     """Release ticks of ``period`` [s] at wall-clock deadlines; ``speed`` > 1 runs faster.
 
     ``speed = 0`` means "as fast as possible" (no sleeping, lateness not measured).
+    :meth:`stats` takes the lateness percentiles over the last ``window`` ticks, recomputed
+    once every ``refresh`` ticks (0.1 s at 5 ms): two percentiles over 2000 samples cost
+    ~0.14 ms, a sixth of a tick's own work, and every tick's snapshot asks for them.
     """
 
     def __init__(
@@ -37,6 +40,7 @@ class Pacer:
         period: float,
         speed: float = 1.0,
         window: int = 2000,
+        refresh: int = 20,
         clock: Callable[[], float] = time.perf_counter,
         sleep: Callable[[float], None] = time.sleep,
     ):
@@ -50,6 +54,11 @@ class Pacer:
         self._sleep = sleep
         self._lateness = deque(maxlen=window)
         self._rtf_window = deque(maxlen=200)
+        if not (isinstance(refresh, int) and refresh >= 1):
+            raise ValueError(f"refresh must be an integer >= 1, got {refresh!r}")
+        self._refresh = refresh
+        self._since_percentiles = refresh  # ticks since the percentiles were taken
+        self._percentiles = (0.0, 0.0)  # lateness p50, p99 [ms]
         self.overruns = 0
         self.restart()
 
@@ -74,6 +83,7 @@ class Pacer:
         self._rtf_window.append(now)
         late = now - self._next
         self._lateness.append(late)
+        self._since_percentiles += 1
         if late >= step:
             missed = int(late // step)
             if count:
@@ -87,15 +97,21 @@ class Pacer:
         return self._lateness[-1] * 1e3 if self._lateness and self.speed else 0.0
 
     def stats(self) -> PacingStats:
-        lat = np.asarray(self._lateness) * 1e3 if self._lateness else np.zeros(1)
+        """Lateness percentiles as of at most ``refresh`` ticks ago; overruns and the
+        real-time factor as of now."""
+        if self._since_percentiles >= self._refresh:
+            lat = np.asarray(self._lateness) * 1e3 if self._lateness else np.zeros(1)
+            p50, p99 = np.percentile(lat, (50, 99))
+            self._percentiles = (float(p50), float(p99))
+            self._since_percentiles = 0
         rtf = 0.0
         if len(self._rtf_window) >= 2:
             span = self._rtf_window[-1] - self._rtf_window[0]
             if span > 0.0:
                 rtf = (len(self._rtf_window) - 1) * self.period / span
         return PacingStats(
-            lateness_p50_ms=float(np.percentile(lat, 50)),
-            lateness_p99_ms=float(np.percentile(lat, 99)),
+            lateness_p50_ms=self._percentiles[0],
+            lateness_p99_ms=self._percentiles[1],
             overruns=self.overruns,
             real_time_factor=rtf,
         )

@@ -78,3 +78,33 @@ def test_periods_skipped_while_not_counting_are_skipped_but_not_overruns():
     clock.now += 0.0125
     pacer.wait(count=True)
     assert pacer.overruns == 1
+
+
+def test_lateness_percentiles_are_the_windows_and_at_most_refresh_ticks_old():
+    """p50/p99 equal numpy's over the last ``window`` latenesses when taken, and a change in
+    lateness shows within ``refresh`` ticks (they are recomputed once every ``refresh``)."""
+    import numpy as np
+
+    clock = FakeClock()
+    pacer = Pacer(0.005, window=50, refresh=10, clock=clock, sleep=clock.sleep)
+    late = []
+    for k in range(200):
+        pacer.wait()
+        start = clock.now
+        extra = 0.005 if k >= 100 and k % 7 == 0 else 0.0  # 6 ms: the next starts 1 ms late
+        clock.now += 0.001 + extra
+        late.append(start)
+        stats = pacer.stats()
+        if k == 99:
+            assert stats.lateness_p99_ms == pytest.approx(0.0, abs=1e-9)
+    # the deadlines are every 5 ms from t=0; each start's lateness is start - deadline
+    deadlines = np.arange(200) * 0.005
+    lateness_ms = (np.array(late) - deadlines) * 1e3
+    assert pacer._since_percentiles < 10
+    taken = 200 - pacer._since_percentiles  # the percentiles are those of ticks [taken-50, taken)
+    window = lateness_ms[taken - 50 : taken]
+    assert stats.lateness_p50_ms == pytest.approx(np.percentile(window, 50), abs=1e-9)
+    assert stats.lateness_p99_ms == pytest.approx(np.percentile(window, 99), abs=1e-9)
+    assert stats.lateness_p99_ms > 0.5
+    with pytest.raises(ValueError):
+        Pacer(0.005, refresh=0)
