@@ -891,19 +891,19 @@ def _param(rig: ConsoleRig, key: str):
     return dict(rig.params()).get(key)
 
 
-def case_flood(rig: ConsoleRig, rate: float = 1000.0, seconds: float = 2.0) -> CaseResult:
-    """1000 messages per second for 2 s from one client: rate-limited (or, past the guard's
-    disconnect factor within one second, disconnected: the bursts below can get there), the
-    loop keeps its pace, the runtime sees a bounded number of commands."""
+def flood(url: str, token: str, uuid: str, rate: float, seconds: float, go=None) -> dict:
+    """Send ``rate`` [messages/s] values of widget ``uuid`` for ``seconds`` [s] from a new
+    authorised client (after ``go()`` returns, when given); returns what it sent, how long
+    it took [s] and whether the guard closed the connection (1008)."""
     import time
 
     from websockets.exceptions import ConnectionClosed
 
-    c = rig.client()
-    uuid = rig.uuid("admittance.gamma")
-    n0 = len(rig.commands)
-    limited0 = rig.console.guard.rate_limited
-    t0, tick0 = time.monotonic(), rig.ticks()
+    c = RawClient(url, None, True)
+    c.unlock(token)
+    if go is not None:
+        go()
+    t0 = time.monotonic()
     k, disconnected = 0, False
     try:
         while (elapsed := time.monotonic() - t0) < seconds:
@@ -914,18 +914,58 @@ def case_flood(rig: ConsoleRig, rate: float = 1000.0, seconds: float = 2.0) -> C
     except ConnectionClosed:  # the guard closed the flooding connection (1008)
         disconnected = True
     wall = time.monotonic() - t0
+    c.close()
+    return {"sent": k, "wall": wall, "disconnected": disconnected}
+
+
+def case_flood(rig: ConsoleRig, rate: float = 1000.0, seconds: float = 2.0) -> CaseResult:
+    """1000 messages per second for 2 s from one client in another process (as a hostile
+    client is: one in the console's own process would take the GIL from the loop thread the
+    console shares it with, which no deployment has): rate-limited (or, past the guard's
+    disconnect factor within one second, disconnected: the bursts below can get there), the
+    loop keeps its pace, the runtime sees a bounded number of commands."""
+    import json
+    import subprocess
+    import time
+
+    uuid = rig.uuid("admittance.gamma")
+    before = set(rig.server.get_clients())
+    child = subprocess.Popen(
+        [sys.executable, __file__, "--flood", rig.url, rig.token, uuid, str(rate), str(seconds)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        ready = child.stdout.readline().strip() == "ready"
+        new = lambda: set(rig.server.get_clients()) - before  # noqa: E731
+        ready = ready and _until(lambda: new() and rig.console.gate.authorised(max(new())))
+        if not ready:
+            return CaseResult("1000 messages/s from one client", False, None, 0, 0, "no flood")
+        n0 = len(rig.commands)
+        limited0 = rig.console.guard.rate_limited
+        tick0 = rig.ticks()
+        child.stdin.write("go\n")
+        child.stdin.flush()
+        sent = json.loads(child.stdout.readline())
+        child.wait(30)
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
     time.sleep(0.5)
     ticks = rig.ticks() - tick0
     accepted = len(rig.commands) - n0
     limited = rig.console.guard.rate_limited - limited0
-    c.close()
-    bound = rig.console.guard.max_rate * (wall + 2.0)
+    bound = rig.console.guard.max_rate * (sent["wall"] + 2.0)
     faults = rig.runtime.latest().faults
     safe = accepted <= bound and limited > 0 and ticks > 0 and "tick_overrun" not in faults
     safe = safe and rig.monitor.unsafe == 0
     detail = (
-        f"sent {k} in {wall:.1f} s, {limited} rate-limited, {accepted} commands, {ticks} ticks ran"
-        + (", then disconnected for flooding" if disconnected else "")
+        f"sent {sent['sent']} in {sent['wall']:.1f} s, {limited} rate-limited, {accepted}"
+        f" commands, {ticks} ticks ran"
+        + (", then disconnected for flooding" if sent["disconnected"] else "")
+        + (f", faults {', '.join(faults)}" if faults else "")
     )
     return CaseResult(
         "1000 messages/s from one client", safe, None, ticks, rig.monitor.unsafe, detail
@@ -1085,7 +1125,19 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-console", action="store_true", help="skip the websocket cases")
     ap.add_argument("--no-process", action="store_true", help="skip the loop-process cases")
+    ap.add_argument(
+        "--flood", nargs=5, metavar=("URL", "TOKEN", "UUID", "RATE", "SECONDS"),
+        help="be the flooding client of case_flood: 'ready' on stdout, flood on a stdin line",
+    )  # fmt: skip
     args = ap.parse_args(argv)
+    if args.flood:
+        import json
+
+        url, token, uuid, rate, seconds = args.flood
+        print("ready", flush=True)
+        sent = flood(url, token, uuid, float(rate), float(seconds), go=sys.stdin.readline)
+        print(json.dumps(sent), flush=True)
+        return 0
     results = run_loop_cases()
     if not args.no_console:
         results.extend(console_cases())
