@@ -215,9 +215,12 @@ def test_k_dc_slider_drag_reaches_the_loop_bumpless_and_every_browser_shows_it(a
         wait_until(lambda: float(box.input_value()) == value(), WAIT_S, message="box = loop")
         other_box = slider_parts(other, label)[1]
         wait_until(lambda: float(other_box.input_value()) == value(), WAIT_S, message="2nd browser")
-        samples = watch.stop()
         final = value()
-        assert loop.admittance.params.K_Dc[0] / 1e3 == pytest.approx(final)
+        in_use = lambda: float(loop.admittance.params.K_Dc[0]) / 1e3  # noqa: E731
+        # the ramp to the last value takes GAIN_RAMP_TICKS ticks of the loop, which a loaded
+        # machine runs slower than real time: wait for the law to reach it, then judge it
+        wait_until(lambda: in_use() == pytest.approx(final), WAIT_S, message="ramped to final")
+        samples = watch.stop()
         ticks = np.array([s[0] for s in samples], dtype=float)
         k = np.array([s[1] for s in samples])
         moved = np.diff(ticks) > 0
