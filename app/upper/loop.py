@@ -220,7 +220,16 @@ class DockingLoop:
                 self.lower.reset(p, R)  # raises UnreachablePoseError, nothing changed
             except LowerError as exc:  # a real robot is not moved there: it must stand there
                 scenario = self._from_where_it_stands(scenario, exc)
-            self.sensing = SensingPipeline(self._sensing_params())
+            params = self._sensing_params()
+            tuned = getattr(self, "sensing", None)
+            if tuned is not None:  # the operator's filter and gravity compensation stay, as
+                # every other tuned parameter does across a scenario change or reset
+                params = replace(
+                    params,
+                    cutoff_hz=tuned.params.cutoff_hz,
+                    gravity_compensation=tuned.params.gravity_compensation,
+                )
+            self.sensing = SensingPipeline(params)
             self.sensing.tare()  # zero drift (and payload error) removed at rest, first 0.2 s
             self.tick_count = 0
         else:

@@ -1,5 +1,7 @@
 """The runtime loop: exact time, commands at tick boundaries, bumpless tuning, faults that hold."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -169,3 +171,26 @@ def test_fused_sensing_and_admittance_leave_the_loop_as_the_two_calls(monkeypatc
         np.testing.assert_array_equal(x, y)
     for x, y in zip(fused_loop.sensing.state, plain_loop.sensing.state, strict=True):
         assert x == y if not isinstance(x, np.ndarray) else np.array_equal(x, y)
+
+
+def test_filter_and_gravity_compensation_survive_a_scenario_change_and_a_reset():
+    """Tuned like every other parameter: a new scenario or a reset starts a fresh filter and a
+    fresh tare, at the operator's cutoff and compensation, and the new cutoff's filter acts:
+    a step of the raw wrench through 20 Hz reaches less of its value after 5 ms than at 80."""
+    loop = DockingLoop(LoopConfig())
+    loop.apply(Command.make("filter", cutoff_hz=20.0))
+    loop.apply(Command.make("gravity_compensation", enabled=False))
+    for change in (Command.make("scenario", name="response"), Command.make("reset")):
+        loop.apply(change)
+        assert loop.sensing.params.cutoff_hz == 20.0
+        assert loop.sensing.params.gravity_compensation is False
+        assert loop.sensing.taring  # the tare starts afresh at rest
+    from control.sensing import SensingPipeline
+
+    def first_rise(cutoff):
+        pipe = SensingPipeline(replace(loop.sensing.params, cutoff_hz=cutoff))
+        step = np.array([10.0, 0, 0, 0, 0, 0])
+        outs = [pipe.step(step * (k > 0), k, np.eye(3)) for k in range(3)]  # 0, then the step
+        return float(outs[-1].filtered[0])
+
+    assert first_rise(20.0) < first_rise(80.0)
