@@ -32,7 +32,13 @@ def recording_text(status) -> str:
 def status_markdown(
     snap, console_refusal: str = "", clients: int | None = None, holder: str | None = None
 ) -> str:
-    """Markdown of the operator's status line for Snapshot ``snap``."""
+    """Markdown of the operator's status line for Snapshot ``snap``.
+
+    Lateness [ms] is how late each tick started against its deadline: on the embedded
+    simulation the runtime's own clock (app/upper/pacing.py); over the link (--robot udp), in
+    the loop's process and in the console's thread alike, the arrival of the lower computer's
+    State the tick answers (app/link/link_pacer.py), and no overrun is counted there (the link
+    line's ``late`` says how many periods went unanswered in time)."""
     state = _STATE_BADGE.get(snap.run_state, snap.run_state)
     lines = [
         f"{state} | scenario **{snap.scenario}** | phase **{snap.docking_phase}**",

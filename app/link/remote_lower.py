@@ -132,7 +132,9 @@ class RemoteLower:
         motion: str = "arsmc",
     ) -> RemoteLower:
         """Bind ``listen``, talk to ``lower``; RemoteLowerError when no State comes."""
-        transport = UdpTransport(listen, peer=lower, allow_remote=allow_remote)
+        transport = UdpTransport(
+            listen, peer=lower, allow_remote=allow_remote, stamp_arrivals=True
+        )  # the kernel's arrival stamps: the runtime's lateness over the link (LinkPacer)
         try:
             rules = UpperRules(UpperConfig(lower=lower), new_session_id(), time.monotonic_ns())
             link = UdpLowerComputer(transport, rules)

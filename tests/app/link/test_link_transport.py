@@ -35,6 +35,34 @@ def test_udp_accepts_only_its_peer_and_binds_loopback_only():
         UdpTransport(bind=taken.address)
 
 
+def test_a_stamped_transport_keeps_the_kernels_arrival_time_not_the_read_time():
+    with UdpTransport(stamp_arrivals=True) as a, UdpTransport() as b:
+        a.peer, b.peer = b.address, a.address
+        assert a.arrival_ns is None
+        before = time.time_ns()
+        assert b.send(b"state")
+        assert a.wait(2.0)
+        sent_by = time.time_ns()
+        time.sleep(0.05)  # the reader is late: the datagram waits in the socket
+        read_from = time.time_ns()
+        assert a.receive() == [(b"state", b.address)]
+        assert before <= a.arrival_ns <= sent_by < read_from - 45_000_000
+        stranger = UdpTransport()
+        stranger.send(b"spoof", to=a.address)
+        time.sleep(0.02)
+        kept = a.arrival_ns
+        assert a.receive() == [] and a.arrival_ns == kept  # only the peer's datagrams count
+        stranger.close()
+    with UdpTransport() as a, UdpTransport() as b:  # unstamped: the read time stands in
+        a.peer, b.peer = b.address, a.address
+        b.send(b"state")
+        assert a.wait(2.0)
+        time.sleep(0.05)
+        read_from = time.time_ns()
+        a.receive()
+        assert a.arrival_ns >= read_from
+
+
 @pytest.mark.parametrize("text", ["127.0.0.1", "127.0.0.1:70000", "host:1", "1.2.3.4:x", ":5"])
 def test_bad_addresses_are_refused(text):
     with pytest.raises(LinkConfigError):
