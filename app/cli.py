@@ -88,12 +88,10 @@ def _cmd_console(args: argparse.Namespace) -> int:
     if robot is None:
         return 2
     cls = runtime_class(args)
-    if robot.over_link:  # the loop's thread drives the link (the runtime's own process: later)
-        from app.upper.runtime import Runtime
-
-        factory = session_runtime_factory(lambda: Runtime(config, robot=robot), options)
-    else:
-        factory = session_runtime_factory(lambda: cls(config, speed=args.speed), options)
+    # --robot udp: the loop's owner (its process by default, or the console's thread) binds
+    # --listen and drives the lower computer; its States pace the loop
+    link = {"robot": robot} if robot.over_link else {}
+    factory = session_runtime_factory(lambda: cls(config, speed=args.speed, **link), options)
     if args.replay or args.compare:
         from app.sessions.replay_start import replay_factory
 

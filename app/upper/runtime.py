@@ -26,6 +26,7 @@ import sys
 import threading
 import time
 import weakref
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -368,9 +369,23 @@ def _raise_priority() -> str:
 _STOP = None  # sent down the command pipe: end the child
 
 
-def _child(config: LoopConfig, speed: float, commands, snapshots, parent_pid: int) -> None:
+@dataclass(frozen=True)
+class StartFailure:
+    """Sent up the snapshot pipe instead of a first snapshot: the child could not build its
+    loop because its lower computer across the link did not answer (``reason`` says why)."""
+
+    reason: str
+
+
+def _child(
+    config: LoopConfig, speed: float, commands, snapshots, parent_pid: int, robot=None
+) -> None:
     """Body of the isolated loop process: run, drain commands, publish snapshots; stop when
-    told, on SIGTERM/SIGHUP, when the parent is gone (pid changed, pipe closed)."""
+    told, on SIGTERM/SIGHUP, when the parent is gone (pid changed, pipe closed). ``robot``
+    (--robot udp): the child opens the link's socket itself and drives the lower computer
+    (its States pace the loop, app/link/link_pacer.py); the parent never binds it."""
+    from app.link.errors import LinkError
+
     stop = threading.Event()
 
     def on_signal(signum, frame) -> None:
@@ -382,8 +397,12 @@ def _child(config: LoopConfig, speed: float, commands, snapshots, parent_pid: in
     rt = None
     try:
         if speed > 0:
-            _raise_priority()
-        rt = Runtime(config, speed=speed)
+            _raise_priority()  # threads started from here on (the link's keeper) inherit it
+        try:
+            rt = Runtime(config, speed=speed, robot=robot)
+        except LinkError as exc:  # no lower computer answering: the parent raises it
+            snapshots.send(StartFailure(str(exc)))
+            return
         pacer = rt._pacer
         pacer.restart()
         beat = 0
@@ -403,7 +422,7 @@ def _child(config: LoopConfig, speed: float, commands, snapshots, parent_pid: in
         why = f"its pipes closed ({exc!r})"  # the parent closed its ends, or is gone
     finally:
         if rt is not None:
-            rt.session.close()  # the recording is finished with the loop
+            rt.stop()  # the recording finished, the link's socket closed
     print(f"stewart-dock loop process: stopping on {why}", file=sys.stderr, flush=True)
 
 
@@ -411,19 +430,20 @@ class _Child:
     """One loop process and its pipes: a sender thread feeds commands (a hung child blocks it,
     never the caller), a reader thread keeps the newest snapshot and the heartbeat."""
 
-    def __init__(self, config: LoopConfig, speed: float) -> None:
+    def __init__(self, config: LoopConfig, speed: float, robot=None) -> None:
         ctx = mp.get_context("spawn")
         cmd_r, self.cmd_w = ctx.Pipe(duplex=False)
         self.snap_r, snap_w = ctx.Pipe(duplex=False)
         self.proc = ctx.Process(
             target=_child,
-            args=(config, speed, cmd_r, snap_w, os.getpid()),
+            args=(config, speed, cmd_r, snap_w, os.getpid(), robot),
             name="stewart-dock-loop",
             daemon=True,
         )
         self.outbox: queue.Queue = queue.Queue()
         self.watchdog = Watchdog()
         self.latest: Snapshot | None = None
+        self.failure: str | None = None  # why the child could not start its loop
         self.first = threading.Event()
         self.proc.start()
         cmd_r.close()  # only the child holds these ends: its death closes the pipes
@@ -437,6 +457,10 @@ class _Child:
         try:
             while True:
                 snap = self.snap_r.recv()
+                if isinstance(snap, StartFailure):
+                    self.failure = snap.reason
+                    self.first.set()
+                    return
                 self.latest = snap
                 self.watchdog.saw(snap.heartbeat)
                 self.first.set()
@@ -477,7 +501,10 @@ class _Child:
 
 
 class ProcessRuntime:
-    """The same interface as :class:`Runtime`, with the loop in a child process."""
+    """The same interface as :class:`Runtime`, with the loop in a child process. ``robot``
+    (app.link.robot_options.RobotOptions, --robot udp): the child owns the link (its socket,
+    bound to --listen in the child; a restart opens a fresh one on the same address, a new
+    upper session); starting raises RemoteLowerError when no lower computer answers."""
 
     def __init__(
         self,
@@ -485,9 +512,11 @@ class ProcessRuntime:
         speed: float = 1.0,
         run: bool = False,
         policy: SupervisorPolicy | None = None,
+        robot=None,
     ):
         self.config = config or LoopConfig()
         self.speed = speed
+        self.robot = robot
         self.policy = policy or SupervisorPolicy()
         self._cell = DockingCell(misalignment=self.config.misalignment)
         self._verdict = Verdict()
@@ -536,7 +565,7 @@ class ProcessRuntime:
         return down_snapshot(self._latest, health) if health.down else self._latest
 
     def _spawn(self) -> None:
-        child = _Child(self.config, self.speed)
+        child = _Child(self.config, self.speed, self.robot)
         for cmd in self._pending:
             child.outbox.put(cmd)
         self._pending = []
@@ -549,6 +578,11 @@ class ProcessRuntime:
                     f"the isolated loop process did not start within "
                     f"{self.policy.start_timeout_s:g} s ({why})"
                 )
+        if child.failure is not None:
+            from app.link.remote_lower import RemoteLowerError
+
+            child.end(2.0)
+            raise RemoteLowerError(child.failure)
         self._child = child
         self._latest = child.latest
         self._verdict.set("running")
@@ -576,7 +610,7 @@ class ProcessRuntime:
                 old.end(0.2)
             try:
                 self._spawn()
-            except RuntimeError as exc:
+            except (RuntimeError, ValueError) as exc:  # ValueError: RemoteLowerError
                 self._verdict.set("exited", str(exc))
                 raise LoopDown(str(exc)) from exc
 
