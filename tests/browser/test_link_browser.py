@@ -5,9 +5,10 @@ lower-sim`` (a subprocess, loopback) the page shows the peer and a round-trip ti
 once lower-sim is killed the link fault shows within 1 s, and the explicit clear, which needs
 the link to re-arm the lower computer, is refused with the reason. lower-sim runs at
 SCHED_FIFO where the OS allows it (the harness of the link's acceptance tests); the console's
-loop thread at normal priority, as `stewart-dock console --robot udp` runs it: on this loaded
-machine it can stall past the 15 ms watchdog, and such a link fault before the kill is cleared
-the operator's way (and counted) before the kill is timed.
+loop in its own process, as `stewart-dock console --robot udp` runs it by default (the
+process owns the link's socket): on this loaded machine it can still stall past the 15 ms
+watchdog, and such a link fault before the kill is cleared the operator's way (and counted)
+before the kill is timed.
 """
 
 from __future__ import annotations
@@ -61,16 +62,15 @@ def test_the_embedded_lower_computer_is_named_on_the_page(embedded, browser):
 def udp():
     from app.link.robot_options import RobotOptions
     from app.upper.loop import LoopConfig
-    from app.upper.runtime import Runtime
+    from app.upper.runtime import ProcessRuntime
 
     lower_port, upper_port = free_port(), free_port()
     lower = LowerSimChild(lower_port, upper_port, scenario="hold")
     runtime = server = console = None
     try:
         robot = RobotOptions("udp", ("127.0.0.1", lower_port), ("127.0.0.1", upper_port))
-        # the loop's thread at normal priority, as `stewart-dock console --robot udp` runs it
-        # (at SCHED_FIFO it waits for the GIL held by the console's preempted threads)
-        runtime = Runtime(LoopConfig(scenario="hold"), robot=robot)
+        # the loop in its own process, as `stewart-dock console --robot udp` runs it
+        runtime = ProcessRuntime(LoopConfig(scenario="hold"), robot=robot)
         runtime.start()
         server = make_server("127.0.0.1", 0)
         console = build_console(server, runtime, environment_map=False)
@@ -84,9 +84,9 @@ def udp():
 
 def _run_without_fault(page, runtime, tries: int = 5) -> int:
     """Run, and make sure the loop runs with no fault latched; the link faults that latched
-    meanwhile (a stall of this loaded machine past the 15 ms watchdog: the loop's thread shares
-    the console's GIL) are cleared the operator's way. Returns how many were cleared, negated
-    when no clean run came within ``tries``."""
+    meanwhile (a stall of this loaded machine past the 15 ms watchdog) are cleared the
+    operator's way. Returns how many were cleared, negated when no clean run came within
+    ``tries``."""
     cleared = 0
     for _ in range(tries):
         click_button(page, "Run")
@@ -112,7 +112,7 @@ def _rtt(page) -> tuple[float, float] | None:
 @pytest.mark.slow  # lower-sim's start and a real link: about a minute, several when loaded
 def test_over_udp_the_page_shows_the_peer_a_moving_rtt_then_the_fault_and_the_refusal(udp, browser):
     lower, lower_port, runtime, console, url = udp
-    page = open_console(browser, url, timeout_ms=90_000)  # the loop shares this process's GIL
+    page = open_console(browser, url, timeout_ms=90_000)  # a loaded machine
     try:
         peer = f"link: udp to 127.0.0.1:{lower_port}"
         wait_until(lambda: peer in _body(page), 30, message="the udp link line")
