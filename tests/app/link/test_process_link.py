@@ -186,3 +186,20 @@ def test_sigterm_ends_the_consoles_loop_process_and_frees_the_port_for_the_next(
             proc.communicate()
         counts = lower.finish()
     assert counts["peer_restarts"] >= 1, counts["line"]
+
+
+def test_no_lower_computer_answering_the_loop_process_ends_the_console_with_exit_2():
+    upper, lower_port = free_port(), free_port()  # nothing listens on lower_port
+    argv = ["console", "--port", "0", "--robot", "udp", "--lower", f"127.0.0.1:{lower_port}",
+            "--listen", f"127.0.0.1:{upper}"]  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-m", "app.cli", *argv],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert f"no State from the lower computer at 127.0.0.1:{lower_port}" in done.stderr
+    assert "stewart-dock console: http" not in done.stdout  # never served
+    assert udp_owners(upper) == set()
