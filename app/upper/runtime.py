@@ -13,6 +13,10 @@ hung is latched as down, its commands are refused with :class:`~app.upper.superv
 its snapshot reports the fault until ``restart()`` starts a clean loop. The child process
 stops by itself when its parent is gone (its parent pid changes, or a pipe to it closes), on
 SIGTERM or SIGHUP, and ignores SIGINT (the console, which gets Ctrl-C too, stops it).
+
+Over the link (``robot``: --robot udp) the loop's owner, the thread's runtime or the child
+process, opens the link itself and is paced by the lower computer's States
+(app/link/link_pacer.py); the console's process holds no socket of the link in process mode.
 """
 
 from __future__ import annotations

@@ -4,9 +4,10 @@ owns the RemoteLower and its socket, against a real lower-sim subprocess on loop
 The link line's status reaches the parent through the snapshots; an E-stop reaches lower-sim;
 lower-sim's death latches ``link_timeout`` and a clear is refused with the reason; with
 lower-sim back the clear re-arms and the run resumes; a SIGKILLed loop process is found dead by
-the supervisor and a restart opens a fresh socket on the same --listen address, a new upper
-session lower-sim counts. The console's command line ends its loop process on SIGTERM and frees
-the port: a new console binds it at once."""
+the supervisor (and a SIGSTOPped one found hung and killed), and a restart opens a fresh socket
+on the same --listen address, a new upper session lower-sim counts. The console's command line
+ends its loop process on SIGTERM and frees the port: a new console binds it at once; with no
+lower computer answering it exits 2 with the reason."""
 
 from __future__ import annotations
 
@@ -137,10 +138,19 @@ def test_the_loop_process_drives_lower_sim_and_is_restarted_onto_the_same_addres
         t2 = rt.latest().t
         _wait(lambda: rt.latest().t > t2 + 0.3, 5, "the restarted loop running")
         assert rt.latest().link.peer == f"127.0.0.1:{lower_port}"
+
+        hung = rt.pid
+        os.kill(hung, signal.SIGSTOP)  # a hung loop process: no heartbeat, killed when found
+        _wait(lambda: rt.health().state == "hung", 10, "the hung loop process found")
+        rt.restart()
+        assert rt.pid != hung and udp_owners(upper) == {rt.pid}
+        _running_clean(rt)
+        t3 = rt.latest().t
+        _wait(lambda: rt.latest().t > t3 + 0.3, 5, "running after the hung one")
     finally:
         rt.stop()
         counts = lower.finish()
-    assert counts["peer_restarts"] >= 1, counts["line"]  # the new upper session, told apart
+    assert counts["peer_restarts"] >= 2, counts["line"]  # each new upper session, told apart
 
 
 def _console(argv) -> subprocess.Popen:
