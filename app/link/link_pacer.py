@@ -46,7 +46,7 @@ class LinkPacer(Pacer):
         super().wait(count)
         arrival = self.lower.link.transport.arrival_ns
         if fresh and arrival is not None:
-            self._lateness.append(max(0, self._clock_ns() - arrival) * 1e-9)
+            self.note_lateness(max(0, self._clock_ns() - arrival) * 1e-9)
 
     @property
     def last_lateness_ms(self) -> float:

@@ -82,14 +82,18 @@ class Pacer:
             now = self._clock()
         self._rtf_window.append(now)
         late = now - self._next
-        self._lateness.append(late)
-        self._since_percentiles += 1
+        self.note_lateness(late)
         if late >= step:
             missed = int(late // step)
             if count:
                 self.overruns += missed
             self._next += missed * step
         self._next += step
+
+    def note_lateness(self, late: float) -> None:
+        """Count one tick's lateness [s] into the window the percentiles are taken over."""
+        self._lateness.append(late)
+        self._since_percentiles += 1
 
     @property
     def last_lateness_ms(self) -> float:
