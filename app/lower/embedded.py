@@ -207,8 +207,26 @@ class EmbeddedLower:
         return measured
 
     def period(self, command: LegCommand, injected: np.ndarray | None) -> Measured:
-        if type(command) is not LegCommand:
-            raise LowerError(f"need a LegCommand, got {type(command).__name__}")
+        return self.period_switching(command, command, 0, injected)
+
+    def period_switching(
+        self, before: LegCommand, after: LegCommand, switch: int, injected: np.ndarray | None
+    ) -> Measured:
+        """One period whose references switch at substep ``switch``: substeps 0 ..
+        ``switch`` - 1 follow ``before``, ``switch`` .. ``n_sub`` - 1 follow ``after`` (a
+        drive that takes a new set-point at its next servo cycle, the command having arrived
+        within the period: app/link/lower_sim.py). Both commands' references are extrapolated
+        from the period's start (tau = k * plant_dt at substep k); each one's mode takes
+        effect at its first substep (an "estop" in ``after`` holds the legs measured at the
+        switch). The servo's feed-forward is the nominal model at the pose measured at the
+        period's start, for all its substeps. ``switch`` = 0 is :meth:`period` (``before``
+        unused), ``switch`` = ``n_sub`` runs the whole period on ``before``."""
+        if type(before) is not LegCommand or type(after) is not LegCommand:
+            raise LowerError(
+                f"need LegCommands, got {type(before).__name__}, {type(after).__name__}"
+            )
+        if type(switch) is not int or not 0 <= switch <= self.n_sub:
+            raise LowerError(f"switch must be an integer in 0..{self.n_sub}, got {switch!r}")
         if injected is None:
             injected = self._no_injection
         elif (
@@ -217,19 +235,25 @@ class EmbeddedLower:
             or injected.dtype != np.float64
         ):
             raise LowerError(f"injected must be a float ({self.n_sub}, 6) array, got {injected!r}")
-        self._follow_mode(command.mode)
-        if self.drive == "run":
-            legs, l_dot, l_ddot = command.length_ref, command.rate_ref, command.accel_ref
-        else:
-            legs, l_dot, l_ddot = self._hold_legs, _ZERO6, _ZERO6
-        rows = np.empty((2, self.n_sub, 6))
-        taus, half_squares = self._substep_times, self._substep_half_squares
-        substep_references(legs, l_dot, l_ddot, taus, half_squares, rows)
-        ref = (rows[0], rows[1], l_ddot)  # the substeps' lengths, rates; the acceleration
+        parts = (
+            ((before, 0, switch), (after, switch, self.n_sub))
+            if switch
+            else ((after, 0, self.n_sub),)
+        )
+        self._follow_mode(parts[0][0].mode)
         start = self.plant.time
+        contact_wrench, contact = _ZERO6, None
         try:
             dyn = self.nominal.leg_dynamics(*self.plant.platform_pose())
-            contact_wrench, contact = self._substeps(ref, dyn, injected)
+            for i, (command, first, end) in enumerate(parts):
+                if first == end:
+                    continue
+                if i:
+                    if round((self.plant.time - start) / self.plant_dt) < first:
+                        break  # the first part stopped early (a diverged plant): the period too
+                    self._follow_mode(command.mode)
+                ref = self._references(command)
+                contact_wrench, contact = self._substeps(ref, dyn, injected, first, end)
         except (RobotError, ControlError) as exc:  # a fault, never a crash
             self.last_error = f"lower: {exc}"
             self._add_fault("internal_error")
@@ -238,6 +262,18 @@ class EmbeddedLower:
         self._sim = self._telemetry(contact_wrench, contact)
         self._measured = None
         return self.measure()
+
+    def _references(self, command: LegCommand) -> tuple:
+        """(lengths, rates (n_sub, 6) [m, m/s] at each substep, the acceleration (6,)
+        [m/s^2]) the servo follows for ``command`` in the drive's present state."""
+        if self.drive == "run":
+            legs, l_dot, l_ddot = command.length_ref, command.rate_ref, command.accel_ref
+        else:
+            legs, l_dot, l_ddot = self._hold_legs, _ZERO6, _ZERO6
+        rows = np.empty((2, self.n_sub, 6))
+        taus, half_squares = self._substep_times, self._substep_half_squares
+        substep_references(legs, l_dot, l_ddot, taus, half_squares, rows)
+        return rows[0], rows[1], l_ddot
 
     def configure(
         self,
@@ -432,23 +468,27 @@ class EmbeddedLower:
             self._phase = next_phase(self._phase, contact, self.docking_params)
         return (contact.wrench if contact is not None else _ZERO6), contact
 
-    def _substeps(self, ref: tuple, dyn, injected: np.ndarray):
-        """The period's substeps; ``ref`` = (lengths, rates (n, 6) [m, m/s] at each substep,
-        the period's acceleration (6,) [m/s^2])."""
+    def _substeps(self, ref: tuple, dyn, injected: np.ndarray, first: int, end: int):
+        """The period's substeps ``first`` .. ``end`` - 1; ``ref`` = (lengths, rates (n, 6)
+        [m, m/s] at each substep of the period, its acceleration (6,) [m/s^2])."""
         plant, h = self.plant, self.plant_dt
         p_fix, R_fix = self.fixed_face
-        lengths, rates, _ = ref
-        start, contact = 0, None
+        lengths, rates, l_ddot = ref
+        start, contact = first, None
         if self._safe_hold is None and self._blend is None and self.motion in _BATCHED:
+            part, inj = ref, injected
+            if first or end != self.n_sub:  # a part of the period: its substeps' rows
+                part, inj = (lengths[first:end], rates[first:end], l_ddot), injected[first:end]
             try:
-                start, contact = self._batched_substeps(ref, dyn, injected)
+                taken, contact = self._batched_substeps(part, dyn, inj)
             except PlantDivergedError:
                 self._fault("plant_diverged")
                 return _ZERO6, None
+            start += taken
         gated, step = self._gated_command, plant.step_in_contact
         model, docking = self.contact, self.docking_params
         t0 = plant.time - start * h
-        for k in range(start, self.n_sub):  # the general path, substep by substep
+        for k in range(start, end):  # the general path, substep by substep
             t = t0 + k * h
             x, x_dot = plant.leg_lengths, plant.leg_velocities
             u, _, _ = gated(x, x_dot, lengths[k], rates[k], ref, dyn, t)
@@ -495,7 +535,7 @@ class EmbeddedLower:
         )  # fmt: skip
         self._batch_command = (commanded, lengths, rates, phase)
         try:
-            taken = self.plant.run_steps(self.n_sub, forces)
+            taken = self.plant.run_steps(lengths.shape[0], forces)
         except PlantDivergedError:
             # as the general path: the controller has run for the step that diverged, the
             # phase has not (it advances after a step), the period's contact is not reported
