@@ -1,9 +1,12 @@
 """The lower computer's end of the UDP link: its rules behind a socket, paced by the caller.
 
 Per period the lower computer (the plant-backed simulator, or a test's stand-in) calls
-:meth:`LowerLink.period` with what it measured, follows the returned set-point, and calls
-:meth:`LowerLink.listen_until` for the rest of the period, so every command is checked (and
-its round trip timed) when it arrives and an E-stop takes effect at once.
+:meth:`LowerLink.period` with what it measured, then :meth:`LowerLink.listen_for_switch`
+until the command answering that State arrives (or the period's last substep starts), runs
+the period's substeps on the boundary's set-point switching to the arrived one from the
+substep after its arrival, and calls :meth:`LowerLink.listen_until` for the rest of the
+period, so every command is checked (and its round trip timed) when it arrives and an E-stop
+latches at once.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ import time
 from collections.abc import Callable
 
 from app.link.errors import LinkConfigError
-from app.link.lower_rules import LowerCounts, LowerRules, Setpoint
+from app.link.lower_rules import LowerCounts, LowerRules, Setpoint, Switch
 from app.link.protocol import DriveState
 from app.link.udp import UdpTransport
 
@@ -53,6 +56,21 @@ class LowerLink:
         )
         self.transport.send(state)
         return setpoint
+
+    def listen_for_switch(self) -> Switch | None:
+        """Check datagrams as they arrive until one takes effect within this period
+        (:meth:`LowerRules.switch`: the answering RUN command, or an E-stop) or the period's
+        last substep has started; that switch, or None."""
+        deadline_ns = self.rules.substep_start_ns(self.rules.config.substeps - 1)
+        while True:
+            self.poll()
+            switch = self.rules.switch()
+            if switch is not None:
+                return switch
+            left = deadline_ns - self._clock()
+            if left <= 0:
+                return None
+            self.transport.wait(left * 1e-9)
 
     def listen_until(self, deadline_ns: int) -> DriveState:
         """Check datagrams as they arrive until the clock reaches ``deadline_ns`` [ns]."""

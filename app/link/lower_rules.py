@@ -9,7 +9,13 @@ address and the time, and once per period the measured legs. Per period the call
 
 A command is *accepted* by :meth:`LowerRules.receive` only if it answers the newest State
 (older, duplicated, reordered, corrupted, wrong-session and foreign datagrams are dropped and
-counted by reason) and *applied* by the next :meth:`LowerRules.period`. After
+counted by reason). A RUN command is *applied* within the period, from the first servo
+substep that starts after it arrived (:meth:`LowerRules.switch`, which the caller asks after
+each datagram before it runs the period's substeps); one that arrived after the period's
+last substep started is *late* (its period ran without it: counted as missed) and is applied
+by the next :meth:`LowerRules.period`, as are HOLD commands and everything while E-stopped.
+A caller that does not ask :meth:`LowerRules.switch` applies every command at the next
+boundary (one period later). After
 ``timeout_periods`` periods in a row without one the drive holds the pose measured then by a
 ramp to rest, and stays held until the upper computer re-arms. An E-stop is honoured at once
 from the first CRC-valid datagram of the peer that carries it.
@@ -103,7 +109,8 @@ class LowerConfig:
     ``peer``: the only source address accepted; ``period`` [s]; ``timeout_periods``: missed
     periods in a row before the hold (20 = 100 ms); ``hold_ramp`` [s], an integer multiple of
     the period: time to bring the measured rate to rest; ``arm_tolerance`` [m]: how far an
-    arming command's lengths may be from the hold set-point.
+    arming command's lengths may be from the hold set-point; ``substeps``: the servo's
+    cycles per period (5: 1 kHz), the instants a command can take effect at.
     """
 
     peer: Address
@@ -112,9 +119,14 @@ class LowerConfig:
     timeout_periods: int = 20
     hold_ramp: float = 0.1
     arm_tolerance: float = 1e-3
+    substeps: int = 5
 
     def __post_init__(self):
         check_address("peer", self.peer)
+        if isinstance(self.substeps, bool) or not isinstance(self.substeps, int):
+            raise LinkConfigError("substeps must be an integer")
+        if self.substeps < 1:
+            raise LinkConfigError(f"substeps must be >= 1, got {self.substeps}")
         if not isinstance(self.limits, LegLimits):
             raise LinkConfigError("limits must be a LegLimits")
         if not (math.isfinite(self.period) and self.period > 0):
@@ -152,6 +164,17 @@ class Setpoint:
 
 
 @dataclass(frozen=True)
+class Switch:
+    """A set-point that takes effect within the current period: from servo substep
+    ``substep`` (0 .. substeps - 1) to the period's end the servo follows ``setpoint``, whose
+    references run from the period's start (``setpoint.at(substep * period / substeps)`` is
+    its value at the switch)."""
+
+    substep: int
+    setpoint: Setpoint
+
+
+@dataclass(frozen=True)
 class LowerCounts:
     """The lower computer's link counters since start."""
 
@@ -164,6 +187,7 @@ class LowerCounts:
     holds: int
     peer_restarts: int
     estops: int
+    late: int  # commands that arrived after their period's last substep started (in missed)
 
     def dropped_by(self, reason: Reason | str) -> int:
         return dict(self.dropped).get(Reason(reason).value, 0)
@@ -197,6 +221,9 @@ class LowerRules:
     _answered: int = 0  # the State the pending command answers
     _pending: Command | None = None
     _pending_rtt_us: int = 0
+    _pending_substep: int = 0  # the first substep that starts after the pending one arrived
+    _estop_substep: int | None = None  # the same for an E-stop latched since the boundary
+    _switched: bool = False  # a command took effect within the current period
     _applied_echo: int = 0
     _rtt_us: int = 0
     _missed_row: int = 0
@@ -257,6 +284,8 @@ class LowerRules:
             raise DatagramError(Reason.SOURCE, f"{source} is not the peer {self.config.peer}")
         check_frame(data, Kind.COMMAND)
         if data[COMMAND_MODE_OFFSET] == Mode.ESTOP:
+            if self.drive_state is not DriveState.ESTOP:
+                self._estop_substep = self.arrival_substep(now_ns)
             self._enter_estop()
         cmd = decode_command(data)
         if cmd.lower_session != self.session:
@@ -285,6 +314,7 @@ class LowerRules:
         self._answered = self._newest
         self._last_sequence = cmd.sequence
         self._pending_rtt_us = max(0, now_ns - self._sent_ns) // 1000
+        self._pending_substep = self.arrival_substep(now_ns)
         self._counts["accepted"] += 1
 
     def _allowed(self, cmd: Command) -> None:
@@ -332,6 +362,50 @@ class LowerRules:
             self._restart_hold = True
         self._pending = None
 
+    def arrival_substep(self, now_ns: int) -> int:
+        """The first servo substep of the current period that starts at or after ``now_ns``
+        [ns] (substep i starts i * period / substeps after the newest State was sent);
+        ``substeps`` when none does (the next boundary)."""
+        n, period_ns = self.config.substeps, round(self.config.period * 1e9)
+        offset = max(0, now_ns - self._sent_ns)
+        return min(n, -(-offset * n // period_ns))
+
+    def substep_start_ns(self, substep: int) -> int:
+        """When servo substep ``substep`` of the current period starts [ns] (the clock of
+        :meth:`state`): ``substep * period / substeps`` after the newest State was sent."""
+        period_ns = round(self.config.period * 1e9)
+        return self._sent_ns + substep * period_ns // self.config.substeps
+
+    def switch(self) -> Switch | None:
+        """What arrived since the boundary that takes effect within this period, once:
+        an E-stop latched since then (the E-stop set-point from the substep after its
+        arrival), or else an accepted RUN command that arrived before the period's last
+        substep started, applied now from the substep after its arrival (counted applied,
+        its set-point the one the next boundary continues from). None otherwise: nothing
+        arrived, or it takes effect at the next :meth:`period` (a late command, a HOLD, any
+        command while E-stopped or after a peer restart). Ask it after each datagram, before
+        the period's substeps from the arrival on are run."""
+        n = self.config.substeps
+        if self.drive_state is DriveState.ESTOP:
+            j, self._estop_substep = self._estop_substep, None
+            if j is None or j >= n:
+                return None
+            last = self._last.length if self._last is not None else ZERO6
+            return Switch(j, Setpoint(DriveState.ESTOP, last, ZERO6, ZERO6, None))
+        cmd = self._pending
+        if (
+            cmd is None
+            or cmd.mode is not Mode.RUN
+            or self._restart_hold
+            or self._pending_substep >= n
+        ):
+            return None
+        self._pending = None
+        self._switched = True
+        sp = self._applied_period(cmd, None, None)
+        self._last = sp
+        return Switch(self._pending_substep, sp)
+
     # -- the period boundary --------------------------------------------------------------
     def period(self, measured_length, measured_rate, periods: int = 1) -> Setpoint:
         """Apply the command accepted during the last period, or count a miss; the set-point
@@ -347,29 +421,34 @@ class LowerRules:
             self._missed_row += periods - 1
         cmd, self._pending = self._pending, None
         restart_hold, self._restart_hold = self._restart_hold, False
+        switched, self._switched = self._switched, False  # the period had its command
+        self._estop_substep = None
+        if cmd is not None and self._pending_substep >= self.config.substeps:
+            self._counts["late"] += 1  # its period ran without it; applied from now on
+            self._counts["missed"] += 1
         if self.drive_state is DriveState.ESTOP:
-            sp = self._estop_period(cmd, length, rate)
+            sp = self._estop_period(cmd, length, rate, switched)
         elif restart_hold and self.drive_state is DriveState.RUN:
             if cmd is not None:
                 self._mark_applied(cmd)
-            elif self._newest:
+            elif self._newest and not switched:
                 self._count_miss()
             sp = self._begin_hold(length, rate, DriveState.HOLD, cmd)
         elif cmd is None:
-            sp = self._missed_period(length, rate)
+            sp = self._coast() if switched else self._missed_period(length, rate)
         else:
             sp = self._applied_period(cmd, length, rate)
         self._last = sp
         return sp
 
-    def _estop_period(self, cmd, length, rate) -> Setpoint:
+    def _estop_period(self, cmd, length, rate, switched: bool) -> Setpoint:
         if cmd is not None and cmd.mode is Mode.HOLD and Flag.CLEAR_ESTOP in cmd.flags:
             self._mark_applied(cmd)
             self.fault_bits &= ~int(Fault.ESTOP_LATCHED) & 0xFFFF
             return self._begin_hold(length, rate, DriveState.HOLD, cmd)
         if cmd is not None:
             self._mark_applied(cmd)
-        elif self._newest:
+        elif self._newest and not switched:
             self._count_miss()
         if self._last is None or self._last.drive_state is not DriveState.ESTOP:
             return Setpoint(DriveState.ESTOP, length, ZERO6, ZERO6, None)
@@ -451,6 +530,11 @@ class LowerRules:
         return self._newest
 
     @property
+    def applied_rtt_us(self) -> int:
+        """The last applied command's arrival after the State it answers was sent [us]."""
+        return self._rtt_us
+
+    @property
     def peer_session(self) -> int:
         return self._peer_session
 
@@ -466,4 +550,5 @@ class LowerRules:
             holds=c["holds"],
             peer_restarts=c["peer_restarts"],
             estops=c["estops"],
+            late=c["late"],
         )

@@ -7,15 +7,20 @@ paced at real time like KUKA's RSI simulators or libfranka's mock server: a tool
 commission the console and the experiments without the robot, and the other end of the
 link's acceptance tests.
 
-Per 5 ms period, at its boundary: the rules decide on the command accepted during the last
-period (only that one is ever applied), the State with the legs and the raw wrench measured
-at the boundary goes up, and the embedded lower computer runs the period's substeps on the
-set-point the rules returned (the applied command's references; the coasting, the ramp to
-rest of a hold, or the E-stop's measured pose otherwise). Until the next boundary
-:meth:`LowerLink.listen_until` checks every datagram as it arrives: an E-stop latches in the
-rules at once. The period's plant motion is computed at its start, so the E-stop acts on
-the plant from the next boundary, at most one period (5 ms) later, as a drive whose
-200 Hz interface is read at its servo cycle.
+Per 5 ms period, at its boundary k: the rules decide (the coasting of the last set-point, the
+ramp to rest of a hold, the E-stop's measured pose, or a command that came too late for its
+own period), and the State with the legs and the raw wrench measured at the boundary goes
+up. Then :meth:`LowerLink.listen_for_switch` waits for the command answering State k (until
+the period's last 1 ms substep starts) and the embedded lower computer runs the period's
+substeps on the boundary's set-point, switched to the command's from the first substep that
+starts after it arrived (:meth:`EmbeddedLower.period_switching`): a drive taking a new
+set-point at its next servo cycle. The substeps before the arrival cannot depend on the
+command, so computing the period once it is known gives what stepping each substep at its
+wall time would. Until the next boundary :meth:`LowerLink.listen_until` checks every
+datagram as it arrives. An E-stop latches in the rules at once; one that arrives before the
+period's substeps are computed stops them from the substep after its arrival, one that
+arrives after (they were computed when the period's command came) from the next boundary,
+at most 4 ms later.
 
 A fault the embedded servo latches (its output gate's ``gate_*`` / ``leg_*``, a diverged
 plant) holds the robot there (the drive's own reaction) and is reported as drive fault bit
@@ -48,6 +53,7 @@ from app.link.lower_rules import (
     LowerConfig,
     LowerRules,
     Setpoint,
+    Switch,
     check_address,
 )
 from app.link.protocol import DriveState, Mode, encode_command, new_session_id
@@ -148,27 +154,39 @@ class LowerSim:
         self.drive_faults: tuple[str, ...] = ()
         self.peak_contact_n = 0.0  # the largest pin/face contact force seen [N]
         self.phase = ""  # the docking phase after the last period
-        # per applied RUN command: (upper session, sequence, echo, newest State before the
-        # boundary, CRC-32 of its datagram): what an audit checks against what the upper sent
-        self.applied: list[tuple[int, int, int, int, int]] | None = [] if audit else None
+        # per applied RUN command: (upper session, sequence, echo, the newest State when it
+        # was applied, CRC-32 of its datagram's bytes before its CRC field (that of a whole
+        # valid datagram is the same constant for all), the first substep of its period it
+        # drove (n_sub: none, applied from the next boundary), its arrival after that State
+        # [us]): what an audit checks against what the upper sent
+        self.applied: list[tuple[int, ...]] | None = [] if audit else None
         self.measured = embedded.measure()
 
-    def _follow(self, sp: Setpoint):
-        """Run one period of the embedded lower computer on the rules' set-point."""
+    def _command(self, sp: Setpoint):
+        """The embedded lower computer's command for the rules' set-point."""
         from app.lower.interface import LegCommand
 
         emb = self.embedded
         if sp.drive_state is DriveState.ESTOP:
-            command = LegCommand(np.array(sp.length), self._zero, self._zero, mode="estop")
             self._stopped = True
+            return LegCommand(np.array(sp.length), self._zero, self._zero, mode="estop")
+        if self._stopped:  # CLEAR_ESTOP applied: the servo restarts from the measured legs
+            emb.clear()
+            emb.arm()
+            self._stopped = False
+            self.drive_faults = ()
+        return LegCommand(np.array(sp.length), np.array(sp.rate), np.array(sp.accel))
+
+    def _follow(self, sp: Setpoint, switch: Switch | None = None):
+        """Run one period of the embedded lower computer on the rules' set-point, switched
+        to ``switch``'s from its substep on."""
+        emb = self.embedded
+        before = self._command(sp)
+        if switch is None:
+            m = emb.period(before, None)
         else:
-            if self._stopped:  # CLEAR_ESTOP applied: the servo restarts from the measured legs
-                emb.clear()
-                emb.arm()
-                self._stopped = False
-                self.drive_faults = ()
-            command = LegCommand(np.array(sp.length), np.array(sp.rate), np.array(sp.accel))
-        m = emb.period(command, None)
+            after = self._command(switch.setpoint)
+            m = emb.period_switching(before, after, switch.substep, None)
         if m.sim is not None:
             if m.sim.contact is not None:
                 force = float(m.sim.contact.max_contact_force)
@@ -181,19 +199,27 @@ class LowerSim:
         return m
 
     def boundary(self, periods: int = 1) -> None:
-        """One period boundary: decide, send the State measured now, run the period."""
+        """One period boundary: decide, send the State measured now, wait for its answer
+        (until the period's last substep starts), run the period switched to it."""
         m = self.measured
         newest = self.rules.newest_state
         sp = self.link.period(
             m.leg_lengths, m.leg_rates, m.wrench_raw, int(m.wrench_sample) & 0xFFFFFFFF, periods
         )
+        self._audit(sp, newest, self.embedded.n_sub)
+        switch = self.link.listen_for_switch()
+        if switch is not None:
+            self._audit(switch.setpoint, self.rules.newest_state, switch.substep)
+        self.measured = self._follow(sp, switch)
+        self.periods += 1
+
+    def _audit(self, sp: Setpoint, newest: int, substep: int) -> None:
         cmd = sp.command
         applied = cmd is not None and cmd.mode is Mode.RUN and sp.drive_state is DriveState.RUN
         if self.applied is not None and applied:
-            crc = zlib.crc32(encode_command(cmd))
-            self.applied.append((cmd.session, cmd.sequence, cmd.echo, newest, crc))
-        self.measured = self._follow(sp)
-        self.periods += 1
+            crc = zlib.crc32(encode_command(cmd)[:-4])  # its content (its CRC field)
+            rtt = self.rules.applied_rtt_us
+            self.applied.append((cmd.session, cmd.sequence, cmd.echo, newest, crc, substep, rtt))
 
     def run(self, stop: threading.Event, duration: float = 0.0) -> None:
         """Serve at real time until ``stop`` is set (or ``duration`` [s] has passed); a
@@ -221,7 +247,8 @@ class LowerSim:
         return (
             f"lower-sim: session {self.rules.session:#010x}, {self.periods} periods "
             f"({self.skipped} skipped), received {c.received}, accepted {c.accepted}, "
-            f"applied {c.applied}, dropped {c.dropped_total} ({dropped}), missed {c.missed}, "
+            f"applied {c.applied}, dropped {c.dropped_total} ({dropped}), missed {c.missed} "
+            f"(late {c.late}), "
             f"timeouts {c.timeouts}, holds {c.holds}, peer restarts {c.peer_restarts}, "
             f"E-stops {c.estops}, drive faults {faults}, final state "
             f"{self.rules.drive_state.name}, peak contact force {self.peak_contact_n:.1f} N, "
@@ -315,7 +342,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="PATH",
         help="at exit, write every applied RUN command (upper session, sequence, echo, newest "
-        "State, CRC-32 of its datagram) to PATH, one JSON list per line",
+        "State, CRC-32 of its datagram before its CRC field, the first substep of its period it "
+        "drove (5: from the next boundary), its arrival after that State [us]) to PATH, one "
+        "JSON list per line",
     )
     p.add_argument(
         "--rt-priority",

@@ -109,7 +109,7 @@ class LowerSimChild(Child):
         out = self.stop()
         line = next(x for x in out.splitlines() if x.startswith("lower-sim: session"))
         counts = {k: int(v) for v, k in re.findall(r"(\d+) (periods|applied|missed)", line)}
-        for key in ("received", "accepted", "applied", "missed", "timeouts", "holds"):
+        for key in ("received", "accepted", "applied", "missed", "late", "timeouts", "holds"):
             counts[key] = int(re.search(rf"{key} (\d+)", line).group(1))
         counts["peer_restarts"] = int(re.search(r"peer restarts (\d+)", line).group(1))
         dropped = re.search(r"dropped (\d+) \(([^)]*)\)", line)
@@ -144,14 +144,15 @@ class ProxyChild(Child):
 
 
 def recording(remote: RemoteLower) -> dict:
-    """Record every Command the upper sends: {(session, sequence): CRC-32 of its bytes}."""
+    """Record every Command the upper sends: {(session, sequence): CRC-32 of its bytes
+    before its CRC field} (that of a whole valid datagram is the constant 0x2144DF1C)."""
     sent = {}
     transport = remote.link.transport
     send = transport.send
 
     def recording_send(data, to=None):
         cmd = decode_command(data)
-        sent[(cmd.session, cmd.sequence)] = zlib.crc32(data)
+        sent[(cmd.session, cmd.sequence)] = zlib.crc32(data[:-4])
         return send(data, to)
 
     transport.send = recording_send
@@ -162,7 +163,7 @@ def audit_violations(applied_log, sent) -> list[str]:
     """Every applied command must answer the newest State, come in order, and be bit for bit
     one the upper sent."""
     out, last = [], {}
-    for session, sequence, echo, newest, crc in applied_log:
+    for session, sequence, echo, newest, crc, *_when in applied_log:
         if echo != newest:
             out.append(f"seq {sequence} echoes {echo}, newest was {newest}")
         if sequence <= last.get(session, 0):
