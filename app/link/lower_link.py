@@ -1,11 +1,11 @@
 """The lower computer's end of the UDP link: its rules behind a socket, paced by the caller.
 
 Per period the lower computer (the plant-backed simulator, or a test's stand-in) calls
-:meth:`LowerLink.period` with what it measured, then :meth:`LowerLink.listen_for_switch`
-until the command answering that State arrives (or the period's last substep starts), runs
-the period's substeps on the boundary's set-point switching to the arrived one from the
-substep after its arrival, and calls :meth:`LowerLink.listen_until` for the rest of the
-period, so every command is checked (and its round trip timed) when it arrives and an E-stop
+:meth:`LowerLink.period` with what it measured; then, substep by substep,
+:meth:`LowerLink.listen_for_switch` until that substep starts, running it on the boundary's
+set-point while nothing arrived, and the rest of the period on the command answering that
+State (or an E-stop) once it has; then :meth:`LowerLink.listen_until` for the rest of the
+period. So every command is checked (and its round trip timed) when it arrives and an E-stop
 latches at once.
 """
 
@@ -57,11 +57,10 @@ class LowerLink:
         self.transport.send(state)
         return setpoint
 
-    def listen_for_switch(self) -> Switch | None:
+    def listen_for_switch(self, deadline_ns: int) -> Switch | None:
         """Check datagrams as they arrive until one takes effect within this period
-        (:meth:`LowerRules.switch`: the answering RUN command, or an E-stop) or the period's
-        last substep has started; that switch, or None."""
-        deadline_ns = self.rules.substep_start_ns(self.rules.config.substeps - 1)
+        (:meth:`LowerRules.switch`: the answering RUN command, or an E-stop) or the clock
+        reaches ``deadline_ns`` [ns]; that switch, or None."""
         while True:
             self.poll()
             switch = self.rules.switch()

@@ -10,17 +10,16 @@ link's acceptance tests.
 Per 5 ms period, at its boundary k: the rules decide (the coasting of the last set-point, the
 ramp to rest of a hold, the E-stop's measured pose, or a command that came too late for its
 own period), and the State with the legs and the raw wrench measured at the boundary goes
-up. Then :meth:`LowerLink.listen_for_switch` waits for the command answering State k (until
-the period's last 1 ms substep starts) and the embedded lower computer runs the period's
-substeps on the boundary's set-point, switched to the command's from the first substep that
-starts after it arrived (:meth:`EmbeddedLower.period_switching`): a drive taking a new
-set-point at its next servo cycle. The substeps before the arrival cannot depend on the
-command, so computing the period once it is known gives what stepping each substep at its
-wall time would. Until the next boundary :meth:`LowerLink.listen_until` checks every
-datagram as it arrives. An E-stop latches in the rules at once; one that arrives before the
-period's substeps are computed stops them from the substep after its arrival, one that
-arrives after (they were computed when the period's command came) from the next boundary,
-at most 4 ms later.
+up. Then the embedded lower computer runs the period's 1 ms substeps
+(:meth:`EmbeddedLower.run_substeps`): those that start before the command answering State k
+arrived on the boundary's set-point, from the first that starts after its arrival on the
+command's (a drive taking a new set-point at its next servo cycle), computed once the
+command is there (:meth:`LowerLink.listen_for_switch`), or once the substeps have started
+with nothing arrived. Until the next boundary :meth:`LowerLink.listen_until`
+checks every datagram as it arrives. An E-stop latches in the rules at once; one that
+arrives before the period's command stops the substeps from the one after its arrival, one
+that arrives after it (the period's substeps already computed) from the next boundary, at
+most 4 ms later.
 
 A fault the embedded servo latches (its output gate's ``gate_*`` / ``leg_*``, a diverged
 plant) holds the robot there (the drive's own reaction) and is reported as drive fault bit
@@ -53,7 +52,6 @@ from app.link.lower_rules import (
     LowerConfig,
     LowerRules,
     Setpoint,
-    Switch,
     check_address,
 )
 from app.link.protocol import DriveState, Mode, encode_command, new_session_id
@@ -154,6 +152,8 @@ class LowerSim:
         self.drive_faults: tuple[str, ...] = ()
         self.peak_contact_n = 0.0  # the largest pin/face contact force seen [N]
         self.phase = ""  # the docking phase after the last period
+        self.run_since: float | None = None  # plant time [s] of the first period in RUN
+        self.docked_after: float | None = None  # [s] from run_since to the phase "docked"
         # per applied RUN command: (upper session, sequence, echo, the newest State when it
         # was applied, CRC-32 of its datagram's bytes before its CRC field (that of a whole
         # valid datagram is the same constant for all), the first substep of its period it
@@ -177,16 +177,32 @@ class LowerSim:
             self.drive_faults = ()
         return LegCommand(np.array(sp.length), np.array(sp.rate), np.array(sp.accel))
 
-    def _follow(self, sp: Setpoint, switch: Switch | None = None):
-        """Run one period of the embedded lower computer on the rules' set-point, switched
-        to ``switch``'s from its substep on."""
-        emb = self.embedded
+    def _follow(self, sp: Setpoint):
+        """Run the period on the rules' set-point ``sp`` until the period's command (or an
+        E-stop) arrives, then on that from the first substep that starts after its arrival,
+        the rest of the period at once. The substeps before the arrival cannot depend on it,
+        so this is what stepping each substep at its wall time gives. Listened for until
+        the last substep but one starts (then those started run) and then until the last
+        starts: at most one substep is left to compute in the period's last millisecond."""
+        emb, rules, n = self.embedded, self.rules, self.embedded.n_sub
         before = self._command(sp)
-        if switch is None:
-            m = emb.period(before, None)
-        else:
-            after = self._command(switch.setpoint)
-            m = emb.period_switching(before, after, switch.substep, None)
+        emb.begin_period(None)
+        k, switch = 0, None
+        for stop in (n - 2, n - 1):  # listen until substep ``stop`` starts; nothing arrived:
+            if stop < k:  # ... the substeps up to it (they have started) run on ``sp``
+                continue
+            switch = self.link.listen_for_switch(rules.substep_start_ns(stop))
+            if switch is not None:
+                break
+            k = stop + 1
+            emb.run_substeps(before, k)
+        if switch is not None:
+            j = max(k, switch.substep)
+            if j > k:
+                emb.run_substeps(before, j)
+            self._audit(switch.setpoint, rules.newest_state, j)
+            emb.run_substeps(self._command(switch.setpoint), n)
+        m = emb.end_period()
         if m.sim is not None:
             if m.sim.contact is not None:
                 force = float(m.sim.contact.max_contact_force)
@@ -199,19 +215,22 @@ class LowerSim:
         return m
 
     def boundary(self, periods: int = 1) -> None:
-        """One period boundary: decide, send the State measured now, wait for its answer
-        (until the period's last substep starts), run the period switched to it."""
+        """One period boundary: decide, send the State measured now, run the period (each
+        substep at its start, switched to the State's answer from the substep after it
+        arrived)."""
         m = self.measured
         newest = self.rules.newest_state
         sp = self.link.period(
             m.leg_lengths, m.leg_rates, m.wrench_raw, int(m.wrench_sample) & 0xFFFFFFFF, periods
         )
         self._audit(sp, newest, self.embedded.n_sub)
-        switch = self.link.listen_for_switch()
-        if switch is not None:
-            self._audit(switch.setpoint, self.rules.newest_state, switch.substep)
-        self.measured = self._follow(sp, switch)
+        start = m.time
+        self.measured = self._follow(sp)
         self.periods += 1
+        if self.run_since is None and self.rules.drive_state is DriveState.RUN:
+            self.run_since = start
+        if self.docked_after is None and self.run_since is not None and self.phase == "docked":
+            self.docked_after = self.measured.time - self.run_since
 
     def _audit(self, sp: Setpoint, newest: int, substep: int) -> None:
         cmd = sp.command
@@ -244,6 +263,9 @@ class LowerSim:
         c = self.link.counts()
         dropped = ", ".join(f"{r} {n}" for r, n in c.dropped) or "none"
         faults = ", ".join(self.drive_faults) or "none"
+        docked = ""
+        if self.docked_after is not None:
+            docked = f" (docked {self.docked_after:.3f} s after the first period in RUN)"
         return (
             f"lower-sim: session {self.rules.session:#010x}, {self.periods} periods "
             f"({self.skipped} skipped), received {c.received}, accepted {c.accepted}, "
@@ -252,7 +274,7 @@ class LowerSim:
             f"timeouts {c.timeouts}, holds {c.holds}, peer restarts {c.peer_restarts}, "
             f"E-stops {c.estops}, drive faults {faults}, final state "
             f"{self.rules.drive_state.name}, peak contact force {self.peak_contact_n:.1f} N, "
-            f"phase {self.phase or 'none'}"
+            f"phase {self.phase or 'none'}{docked}"
         )
 
     def write_audit(self, path) -> None:

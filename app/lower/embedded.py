@@ -115,6 +115,18 @@ class _BatchConstants(NamedTuple):
         )
 
 
+class _PeriodPart:
+    """A period being run in parts (mutable, internal): its ``start`` time [s], the
+    ``injected`` wrench, the next substep to run, the feed-forward, the last part's
+    (contact wrench, contact), and whether it stopped early."""
+
+    __slots__ = ("contact", "done", "dyn", "injected", "next", "start")
+
+    def __init__(self, start: float, injected: np.ndarray):
+        self.start, self.injected, self.next = start, injected, 0
+        self.dyn, self.contact, self.done = None, (_ZERO6, None), False
+
+
 class EmbeddedLower:
     """The simulated lower computer (see the module docstring); a :class:`LowerComputer`.
 
@@ -174,6 +186,7 @@ class EmbeddedLower:
         self._batch_constants = _BatchConstants.of(self)
         self.last_command: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._batch_command = None  # (commanded, lengths, rates, phase) of a batched run
+        self._part: _PeriodPart | None = None  # the period being run (begin_period)
         self.last_error = ""  # the message of the last internal error
         p, R = self.plant.platform_pose()
         self.reset(p.copy(), R.copy())
@@ -207,7 +220,11 @@ class EmbeddedLower:
         return measured
 
     def period(self, command: LegCommand, injected: np.ndarray | None) -> Measured:
-        return self.period_switching(command, command, 0, injected)
+        if type(command) is not LegCommand:
+            raise LowerError(f"need a LegCommand, got {type(command).__name__}")
+        self.begin_period(injected)
+        self.run_substeps(command, self.n_sub)
+        return self.end_period()
 
     def period_switching(
         self, before: LegCommand, after: LegCommand, switch: int, injected: np.ndarray | None
@@ -215,18 +232,25 @@ class EmbeddedLower:
         """One period whose references switch at substep ``switch``: substeps 0 ..
         ``switch`` - 1 follow ``before``, ``switch`` .. ``n_sub`` - 1 follow ``after`` (a
         drive that takes a new set-point at its next servo cycle, the command having arrived
-        within the period: app/link/lower_sim.py). Both commands' references are extrapolated
-        from the period's start (tau = k * plant_dt at substep k); each one's mode takes
-        effect at its first substep (an "estop" in ``after`` holds the legs measured at the
-        switch). The servo's feed-forward is the nominal model at the pose measured at the
-        period's start, for all its substeps. ``switch`` = 0 is :meth:`period` (``before``
-        unused), ``switch`` = ``n_sub`` runs the whole period on ``before``."""
-        if type(before) is not LegCommand or type(after) is not LegCommand:
-            raise LowerError(
-                f"need LegCommands, got {type(before).__name__}, {type(after).__name__}"
-            )
+        within the period: app/link/lower_sim.py). ``switch`` = 0 is :meth:`period`
+        (``before`` unused), ``switch`` = ``n_sub`` runs the whole period on ``before``. The
+        same as :meth:`begin_period`, :meth:`run_substeps` of each part, :meth:`end_period`."""
         if type(switch) is not int or not 0 <= switch <= self.n_sub:
             raise LowerError(f"switch must be an integer in 0..{self.n_sub}, got {switch!r}")
+        for command in (before, after):
+            if type(command) is not LegCommand:
+                raise LowerError(f"need a LegCommand, got {type(command).__name__}")
+        self.begin_period(injected)
+        if switch:
+            self.run_substeps(before, switch)
+        self.run_substeps(after, self.n_sub)
+        return self.end_period()
+
+    def begin_period(self, injected: np.ndarray | None = None) -> None:
+        """Start a period to be run in parts (:meth:`run_substeps`, then :meth:`end_period`):
+        a lower computer that steps its substeps as the wall clock reaches them. ``injected``
+        as :meth:`period`'s. The servo's feed-forward is the nominal model at the pose
+        measured at the period's start, for all its substeps."""
         if injected is None:
             injected = self._no_injection
         elif (
@@ -235,31 +259,47 @@ class EmbeddedLower:
             or injected.dtype != np.float64
         ):
             raise LowerError(f"injected must be a float ({self.n_sub}, 6) array, got {injected!r}")
-        parts = (
-            ((before, 0, switch), (after, switch, self.n_sub))
-            if switch
-            else ((after, 0, self.n_sub),)
-        )
-        self._follow_mode(parts[0][0].mode)
-        start = self.plant.time
-        contact_wrench, contact = _ZERO6, None
+        self._part = _PeriodPart(self.plant.time, injected)
+
+    def run_substeps(self, command: LegCommand, end: int) -> None:
+        """Run the period's next substeps, up to (not including) ``end``, on ``command``: its
+        references extrapolated from the period's start (tau = k * plant_dt at substep k),
+        its mode taking effect at the first of them (an "estop" holds the legs measured
+        then)."""
+        part = self._part
+        if part is None:
+            raise LowerError("no period begun (begin_period)")
+        if type(command) is not LegCommand:
+            raise LowerError(f"need a LegCommand, got {type(command).__name__}")
+        first = part.next
+        if type(end) is not int or not first <= end <= self.n_sub:
+            raise LowerError(f"end must be an integer in {first}..{self.n_sub}, got {end!r}")
+        self._follow_mode(command.mode)
+        part.next = end
+        if part.done or first == end:
+            return
+        if round((self.plant.time - part.start) / self.plant_dt) < first:
+            part.done = True  # an earlier part stopped early (a diverged plant): the period too
+            return
         try:
-            dyn = self.nominal.leg_dynamics(*self.plant.platform_pose())
-            for i, (command, first, end) in enumerate(parts):
-                if first == end:
-                    continue
-                if i:
-                    if round((self.plant.time - start) / self.plant_dt) < first:
-                        break  # the first part stopped early (a diverged plant): the period too
-                    self._follow_mode(command.mode)
-                ref = self._references(command)
-                contact_wrench, contact = self._substeps(ref, dyn, injected, first, end)
+            if part.dyn is None:  # the first part: at the period's start
+                part.dyn = self.nominal.leg_dynamics(*self.plant.platform_pose())
+            ref = self._references(command)
+            part.contact = self._substeps(ref, part.dyn, part.injected, first, end)
         except (RobotError, ControlError) as exc:  # a fault, never a crash
             self.last_error = f"lower: {exc}"
             self._add_fault("internal_error")
-            taken = round((self.plant.time - start) / self.plant_dt)
-            contact_wrench, contact = self._safe_period(injected, taken)
-        self._sim = self._telemetry(contact_wrench, contact)
+            taken = round((self.plant.time - part.start) / self.plant_dt)
+            part.contact = self._safe_period(part.injected, taken)
+            part.done = True
+
+    def end_period(self) -> Measured:
+        """End the period begun (every substep run): measured at its end."""
+        part = self._part
+        if part is None or part.next != self.n_sub:
+            raise LowerError("the period's substeps are not all run (run_substeps)")
+        self._part = None
+        self._sim = self._telemetry(*part.contact)
         self._measured = None
         return self.measure()
 

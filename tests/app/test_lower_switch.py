@@ -97,3 +97,36 @@ def test_a_bad_switch_is_refused_and_changes_nothing():
     with pytest.raises(LowerError):
         x.period_switching(a, "run", 2, None)
     _same(x, y)
+
+
+def test_a_period_run_substep_by_substep_is_the_switched_period_to_the_bit():
+    x, y = _pair()
+    for k in range(3):
+        a, b = _commands(x, k)
+        y.measure()
+        mx = x.period_switching(a, b, 3, None)
+        y.begin_period(None)
+        for end in (1, 2, 3):  # a lower computer stepping each substep at its start
+            y.run_substeps(a, end)
+        y.run_substeps(b, 5)
+        my = y.end_period()
+        _same(x, y)
+        np.testing.assert_array_equal(mx.wrench_raw, my.wrench_raw)
+
+
+def test_a_period_in_parts_is_run_in_order_and_ended_only_when_whole():
+    x, y = _pair()
+    a, _ = _commands(x, 0)
+    with pytest.raises(LowerError):
+        x.run_substeps(a, 2)  # no period begun
+    x.begin_period(None)
+    x.run_substeps(a, 2)
+    with pytest.raises(LowerError):
+        x.end_period()  # three substeps not run
+    for bad in (1, 6, 2.5):
+        with pytest.raises(LowerError):
+            x.run_substeps(a, bad)
+    x.run_substeps(a, 5)
+    x.end_period()
+    y.period(a, None)
+    _same(x, y)
