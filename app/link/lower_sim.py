@@ -149,11 +149,14 @@ class LowerSim:
         self._stopped = False  # the embedded servo holds in its own E-stop
         self.periods = 0
         self.skipped = 0
+        self.overruns = 0  # boundaries served late by less than a period
         self.drive_faults: tuple[str, ...] = ()
         self.peak_contact_n = 0.0  # the largest pin/face contact force seen [N]
         self.phase = ""  # the docking phase after the last period
         self.run_since: float | None = None  # plant time [s] of the first period in RUN
         self.docked_after: float | None = None  # [s] from run_since to the phase "docked"
+        # the peak contact force [N] until 1 s after docked: the docking experiment's window
+        self.peak_to_docked_1s = 0.0
         # per applied RUN command: (upper session, sequence, echo, the newest State when it
         # was applied, CRC-32 of its datagram's bytes before its CRC field (that of a whole
         # valid datagram is the same constant for all), the first substep of its period it
@@ -231,6 +234,10 @@ class LowerSim:
             self.run_since = start
         if self.docked_after is None and self.run_since is not None and self.phase == "docked":
             self.docked_after = self.measured.time - self.run_since
+        if self.docked_after is None or (
+            self.measured.time - self.run_since <= self.docked_after + 1.0
+        ):
+            self.peak_to_docked_1s = self.peak_contact_n
 
     def _audit(self, sp: Setpoint, newest: int, substep: int) -> None:
         cmd = sp.command
@@ -241,9 +248,12 @@ class LowerSim:
             self.applied.append((cmd.session, cmd.sequence, cmd.echo, newest, crc, substep, rtt))
 
     def run(self, stop: threading.Event, duration: float = 0.0) -> None:
-        """Serve at real time until ``stop`` is set (or ``duration`` [s] has passed); a
-        boundary that comes late skips the periods it missed (counted as missed by the
-        rules), it never bursts to catch up."""
+        """Serve at real time until ``stop`` is set (or ``duration`` [s] has passed). A
+        period whose substeps end after the next boundary was due (its last substep is
+        computed in the period's last millisecond when no command came) sends the next State
+        at once, late by the overrun (counted in ``overruns``); a boundary more than a
+        period late skips the periods it missed (counted as missed by the rules). It never
+        bursts to catch up."""
         due = start = self._clock()
         end = start + round(duration * 1e9) if duration > 0 else None
         periods = 1
@@ -251,11 +261,13 @@ class LowerSim:
             self.boundary(periods)
             due += self._period_ns
             now, periods = self._clock(), 1
-            if now > due:
-                skipped = (now - due) // self._period_ns + 1
+            if now > due + self._period_ns:
+                skipped = (now - due) // self._period_ns
                 due += skipped * self._period_ns
                 periods += skipped
                 self.skipped += skipped
+            elif now > due:
+                self.overruns += 1
             self.link.listen_until(due)
 
     def summary(self) -> str:
@@ -265,11 +277,15 @@ class LowerSim:
         faults = ", ".join(self.drive_faults) or "none"
         docked = ""
         if self.docked_after is not None:
-            docked = f" (docked {self.docked_after:.3f} s after the first period in RUN)"
+            docked = (
+                f" (docked {self.docked_after:.3f} s after the first period in RUN; peak "
+                f"contact force until 1 s after {self.peak_to_docked_1s:.1f} N)"
+            )
         return (
             f"lower-sim: session {self.rules.session:#010x}, {self.periods} periods "
-            f"({self.skipped} skipped), received {c.received}, accepted {c.accepted}, "
-            f"applied {c.applied}, dropped {c.dropped_total} ({dropped}), missed {c.missed} "
+            f"({self.skipped} skipped, {self.overruns} served late), received {c.received}, "
+            f"accepted {c.accepted}, applied {c.applied}, dropped {c.dropped_total} "
+            f"({dropped}), missed {c.missed} "
             f"(late {c.late}), "
             f"timeouts {c.timeouts}, holds {c.holds}, peer restarts {c.peer_restarts}, "
             f"E-stops {c.estops}, drive faults {faults}, final state "
