@@ -25,10 +25,11 @@ RT = 10  # SCHED_FIFO priority of both ends
 ROOT = Path(__file__).resolve().parents[3]
 # a short docking run that reaches contact and docks (the full one is 23 s of sim time): 0.2 s
 # still, 1 s approach, 8 s insertion (the full run's takes 15 s), 0.3 s held; docked at ~7.5 s,
-# peak contact ~61 N. Not shorter: the link's one period of transport delay (the command
-# answering State k drives period k+1) destabilises a faster insertion's force loop: with a
-# 4 s insertion the embedded run docks at 61 N, the same run one period late collides
-# rigidly at ~250 N (docs/lower_sim.md, "Latency"; stewart-dock bench link_latency_docking)
+# peak contact ~61 N. Not shorter: the link's transport delay (the command answering State k
+# drives period k from the substep after its arrival; a late one from the next boundary, one
+# period late) destabilises a faster insertion's force loop: with a 4 s insertion the
+# embedded run docks at 61 N, the same run one period late collides rigidly at ~250 N
+# (docs/lower_sim.md, "Latency"; stewart-dock bench link_latency_docking)
 SHORT_DOCKING = (("wait", 0.2), ("approach_time", 1.0), ("insert_time", 8.0), ("tail", 0.3))
 SHORT_DOCKING_S = 9.5
 MISALIGNMENT = "2,-1,0.3,0,0.2"

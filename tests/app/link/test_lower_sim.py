@@ -133,7 +133,7 @@ def test_a_docking_run_over_the_link_docks_like_the_embedded_one(tmp_path, embed
     assert not [f for f in run.loop.faults if f.startswith("link_")]
     # nothing dropped but a command that came after the next State (late, on a loaded machine)
     assert counts["timeouts"] == 0 and set(counts["dropped"]) <= {"stale"}
-    # the legs followed the references the upper computed (one period of link delay)
+    # the legs followed the references the upper computed (a round trip of link delay)
     ref = np.array([r.leg_reference for r in records])
     legs = np.array([r.leg_lengths for r in records])
     assert np.abs(legs[2:] - ref[:-2]).max() < 2e-3
