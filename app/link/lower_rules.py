@@ -5,7 +5,8 @@ address and the time, and once per period the measured legs. Per period the call
 
     setpoint = rules.period(measured_length, measured_rate)   # decide on what arrived
     transport.send(rules.state(now_ns, measured_length, measured_rate, wrench, sample))
-    ... servo follows setpoint.at(t) for the period; rules.receive(...) on each datagram
+    ... servo follows setpoint.at(t); rules.receive(...) on each datagram, then
+    switch = rules.switch()   # not None: switch.setpoint from substep switch.substep on
 
 A command is *accepted* by :meth:`LowerRules.receive` only if it answers the newest State
 (older, duplicated, reordered, corrupted, wrong-session and foreign datagrams are dropped and
@@ -15,10 +16,10 @@ each datagram before it runs the period's substeps); one that arrived after the 
 last substep started is *late* (its period ran without it: counted as missed) and is applied
 by the next :meth:`LowerRules.period`, as are HOLD commands and everything while E-stopped.
 A caller that does not ask :meth:`LowerRules.switch` applies every command at the next
-boundary (one period later). After
-``timeout_periods`` periods in a row without one the drive holds the pose measured then by a
-ramp to rest, and stays held until the upper computer re-arms. An E-stop is honoured at once
-from the first CRC-valid datagram of the peer that carries it.
+boundary (one period later). After ``timeout_periods`` periods in a row without one the
+drive holds the pose measured then by a ramp to rest, and stays held until the upper
+computer re-arms. An E-stop is honoured at once from the first CRC-valid datagram of the
+peer that carries it (the drives stop from the substep after its arrival: switch).
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ from app.link.protocol import (
 )
 
 Address = tuple[str, int]
+APPLY_AT = ("arrival", "boundary")  # when a RUN command takes effect (LowerConfig.apply_at)
 ZERO6: Vec6 = (0.0,) * 6  # type: ignore[assignment]
 
 
@@ -110,7 +112,10 @@ class LowerConfig:
     periods in a row before the hold (20 = 100 ms); ``hold_ramp`` [s], an integer multiple of
     the period: time to bring the measured rate to rest; ``arm_tolerance`` [m]: how far an
     arming command's lengths may be from the hold set-point; ``substeps``: the servo's
-    cycles per period (5: 1 kHz), the instants a command can take effect at.
+    cycles per period (5: 1 kHz), the instants a command can take effect at; ``apply_at``:
+    "arrival" (a RUN command from the first substep after its arrival, docs/protocol.md
+    1.1) or "boundary" (every command from the next boundary, the protocol's first timing:
+    one period later; only an E-stop within the period).
     """
 
     peer: Address
@@ -120,9 +125,12 @@ class LowerConfig:
     hold_ramp: float = 0.1
     arm_tolerance: float = 1e-3
     substeps: int = 5
+    apply_at: str = "arrival"
 
     def __post_init__(self):
         check_address("peer", self.peer)
+        if self.apply_at not in APPLY_AT:
+            raise LinkConfigError(f"apply_at must be one of {APPLY_AT}, got {self.apply_at!r}")
         if isinstance(self.substeps, bool) or not isinstance(self.substeps, int):
             raise LinkConfigError("substeps must be an integer")
         if self.substeps < 1:
@@ -395,6 +403,7 @@ class LowerRules:
         cmd = self._pending
         if (
             cmd is None
+            or self.config.apply_at == "boundary"
             or cmd.mode is not Mode.RUN
             or self._restart_hold
             or self._pending_substep >= n
@@ -423,7 +432,8 @@ class LowerRules:
         restart_hold, self._restart_hold = self._restart_hold, False
         switched, self._switched = self._switched, False  # the period had its command
         self._estop_substep = None
-        if cmd is not None and self._pending_substep >= self.config.substeps:
+        arrival = self.config.apply_at == "arrival"
+        if arrival and cmd is not None and self._pending_substep >= self.config.substeps:
             self._counts["late"] += 1  # its period ran without it; applied from now on
             self._counts["missed"] += 1
         if self.drive_state is DriveState.ESTOP:

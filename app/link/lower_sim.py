@@ -47,6 +47,7 @@ import numpy as np
 from app.link.errors import LinkConfigError
 from app.link.lower_link import LowerLink
 from app.link.lower_rules import (
+    APPLY_AT,
     Address,
     LegLimits,
     LowerConfig,
@@ -86,7 +87,8 @@ class LowerSimConfig:
     """What lower-sim runs: its ``listen`` address, the only ``peer`` it accepts, the
     ``scenario`` whose start pose the plant starts at, the servo (``motion``), the fixed
     segment's ``misalignment`` ("X,Z,RX,RY,RZ" [mm, deg] or None), the noise ``seed``,
-    ``allow_remote`` (non-loopback addresses) and ``duration`` [s] (0: until stopped)."""
+    ``allow_remote`` (non-loopback addresses), ``duration`` [s] (0: until stopped) and
+    ``apply_at`` (when a command takes effect: app.link.lower_rules.LowerConfig)."""
 
     listen: Address
     peer: Address
@@ -96,6 +98,7 @@ class LowerSimConfig:
     seed: int = 0
     allow_remote: bool = False
     duration: float = 0.0
+    apply_at: str = "arrival"
 
     def __post_init__(self):
         for name in ("listen", "peer"):
@@ -108,6 +111,8 @@ class LowerSimConfig:
             raise LinkConfigError(f"controller must be one of {MOTIONS}, got {self.motion!r}")
         if not (np.isfinite(self.duration) and self.duration >= 0):
             raise LinkConfigError(f"duration must be >= 0 s, got {self.duration}")
+        if self.apply_at not in APPLY_AT:
+            raise LinkConfigError(f"apply_at must be one of {APPLY_AT}, got {self.apply_at!r}")
 
 
 def build_embedded(config: LowerSimConfig):
@@ -186,11 +191,16 @@ class LowerSim:
         the rest of the period at once. The substeps before the arrival cannot depend on it,
         so this is what stepping each substep at its wall time gives. Listened for until
         the last substep but one starts (then those started run) and then until the last
-        starts: at most one substep is left to compute in the period's last millisecond."""
+        starts: at most one substep is left to compute in the period's last millisecond.
+        With ``apply_at`` "boundary" the whole period runs at once at its start (an E-stop
+        then stops the drives from the next boundary)."""
         emb, rules, n = self.embedded, self.rules, self.embedded.n_sub
         before = self._command(sp)
         emb.begin_period(None)
         k, switch = 0, None
+        if rules.config.apply_at == "boundary":  # the whole period at once, at its start
+            emb.run_substeps(before, n)
+            k = n
         for stop in (n - 2, n - 1):  # listen until substep ``stop`` starts; nothing arrived:
             if stop < k:  # ... the substeps up to it (they have started) run on ``sp``
                 continue
@@ -307,7 +317,9 @@ def start(config: LowerSimConfig, session: int | None = None, audit: bool = Fals
     try:
         embedded = build_embedded(config)
         rules = LowerRules(
-            LowerConfig(peer=config.peer, limits=leg_limits(embedded.geometry)),
+            LowerConfig(
+                peer=config.peer, limits=leg_limits(embedded.geometry), apply_at=config.apply_at
+            ),
             session or new_session_id(),
         )
         return LowerSim(embedded, LowerLink(transport, rules), audit=audit)
@@ -376,6 +388,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=_seconds, default=0.0, help="stop after [s]; 0: run on")
     p.add_argument("--allow-remote", action="store_true", help="allow non-loopback addresses")
     p.add_argument(
+        "--apply-at",
+        default="arrival",
+        choices=APPLY_AT,
+        help="a command takes effect from the substep after its arrival (default) or from the "
+        "next boundary, one period later (the protocol's first timing)",
+    )
+    p.add_argument(
         "--audit",
         default=None,
         metavar="PATH",
@@ -406,6 +425,7 @@ def run_from_args(args: argparse.Namespace) -> int:
             seed=args.seed,
             allow_remote=args.allow_remote,
             duration=args.duration,
+            apply_at=args.apply_at,
         )
         sim = start(config, audit=bool(args.audit))
     except LinkConfigError as exc:

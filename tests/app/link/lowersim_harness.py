@@ -95,10 +95,13 @@ class Child:
 class LowerSimChild(Child):
     """``stewart-dock lower-sim`` on ``port``, accepting only ``peer_port``."""
 
-    def __init__(self, port, peer_port, audit: Path | None = None, scenario="docking"):
+    def __init__(
+        self, port, peer_port, audit: Path | None = None, scenario="docking", apply_at="arrival"
+    ):
         argv = [
             "lower-sim", "--listen", f"127.0.0.1:{port}", "--peer", f"127.0.0.1:{peer_port}",
             "--scenario", scenario, f"--misalignment={MISALIGNMENT}", "--rt-priority", str(RT),
+            "--apply-at", apply_at,
         ]  # fmt: skip
         if audit is not None:
             argv += ["--audit", str(audit)]

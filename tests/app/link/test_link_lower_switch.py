@@ -109,3 +109,16 @@ def test_substeps_is_validated():
     for bad in (0, -1, 2.5, True):
         with pytest.raises(LinkConfigError):
             LowerConfig(peer=UPPER, limits=LIMITS, substeps=bad)
+
+
+def test_at_the_boundary_timing_a_run_command_waits_for_the_next_boundary_and_is_not_late():
+    b = Bench(apply_at="boundary")
+    b.arm()
+    assert _arrive(b, b.command(length=(0.602,) * 6), 4_500_000) is None
+    assert b.rules.switch() is None  # applied at the next boundary, as the first timing did
+    sp = b.tick()
+    assert sp.length == (0.602,) * 6 and b.rules.counts().late == 0
+    assert _arrive(b, b.command(mode=Mode.ESTOP), 1_000_000) is None
+    assert b.rules.switch().substep == 1  # an E-stop still stops within the period
+    with pytest.raises(LinkConfigError):
+        LowerConfig(peer=UPPER, limits=LIMITS, apply_at="soon")

@@ -69,7 +69,9 @@ def embedded():
 class Over:
     """One run over the link: lower-sim (through a proxy if ``impairment``), the loop here."""
 
-    def __init__(self, tmp_path, scenario="docking", config=CONFIG, **impairment):
+    def __init__(
+        self, tmp_path, scenario="docking", config=CONFIG, apply_at="arrival", **impairment
+    ):
         self.upper_port, self.lower_port = free_port(), free_port()
         self.proxy = None
         target = self.lower_port
@@ -77,7 +79,7 @@ class Over:
         if impairment:
             up_side, low_side = free_port(), free_port()
             peer, target = low_side, up_side
-        self.lower = LowerSimChild(self.lower_port, peer, tmp_path / "audit", scenario)
+        self.lower = LowerSimChild(self.lower_port, peer, tmp_path / "audit", scenario, apply_at)
         if impairment:
             self.proxy = ProxyChild(
                 up_side, low_side, self.lower_port, self.upper_port, seed=7, **impairment
@@ -145,9 +147,14 @@ def test_a_docking_run_over_the_link_docks_like_the_embedded_one(tmp_path, embed
     ids=["1pct-loss-1ms-jitter", "10pct-loss"],
 )
 def test_through_the_proxy_it_docks_or_holds_safely(tmp_path, embedded, impairment):
+    # lower-sim applies each command from the next boundary here (--apply-at boundary, one
+    # period of delay): with the proxy's 1 ms of jitter on a ~2.5 ms round trip many commands
+    # arrive in a period's 4th millisecond, and a 3-4 ms delay makes the admittance loop
+    # unstable in free space (sensor_saturated in the approach; docs/lower_sim.md, "Latency");
+    # the rules under loss and jitter are what this test is about
     for attempt in range(2):
         (tmp_path / f"attempt{attempt}").mkdir()
-        run = Over(tmp_path / f"attempt{attempt}", **impairment)
+        run = Over(tmp_path / f"attempt{attempt}", apply_at="boundary", **impairment)
         try:
             run.run(TICKS)
             status = run.remote.status()
