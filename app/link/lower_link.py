@@ -1,9 +1,12 @@
 """The lower computer's end of the UDP link: its rules behind a socket, paced by the caller.
 
 Per period the lower computer (the plant-backed simulator, or a test's stand-in) calls
-:meth:`LowerLink.period` with what it measured, follows the returned set-point, and calls
-:meth:`LowerLink.listen_until` for the rest of the period, so every command is checked (and
-its round trip timed) when it arrives and an E-stop takes effect at once.
+:meth:`LowerLink.period` with what it measured; then, substep by substep,
+:meth:`LowerLink.listen_for_switch` until that substep starts, running it on the boundary's
+set-point while nothing arrived, and the rest of the period on the command answering that
+State (or an E-stop) once it has; then :meth:`LowerLink.listen_until` for the rest of the
+period. So every command is checked (and its round trip timed) when it arrives and an E-stop
+latches at once.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ import time
 from collections.abc import Callable
 
 from app.link.errors import LinkConfigError
-from app.link.lower_rules import LowerCounts, LowerRules, Setpoint
+from app.link.lower_rules import LowerCounts, LowerRules, Setpoint, Switch
 from app.link.protocol import DriveState
 from app.link.udp import UdpTransport
 
@@ -53,6 +56,20 @@ class LowerLink:
         )
         self.transport.send(state)
         return setpoint
+
+    def listen_for_switch(self, deadline_ns: int) -> Switch | None:
+        """Check datagrams as they arrive until one takes effect within this period
+        (:meth:`LowerRules.switch`: the answering RUN command, or an E-stop) or the clock
+        reaches ``deadline_ns`` [ns]; that switch, or None."""
+        while True:
+            self.poll()
+            switch = self.rules.switch()
+            if switch is not None:
+                return switch
+            left = deadline_ns - self._clock()
+            if left <= 0:
+                return None
+            self.transport.wait(left * 1e-9)
 
     def listen_until(self, deadline_ns: int) -> DriveState:
         """Check datagrams as they arrive until the clock reaches ``deadline_ns`` [ns]."""

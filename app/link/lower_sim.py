@@ -7,15 +7,19 @@ paced at real time like KUKA's RSI simulators or libfranka's mock server: a tool
 commission the console and the experiments without the robot, and the other end of the
 link's acceptance tests.
 
-Per 5 ms period, at its boundary: the rules decide on the command accepted during the last
-period (only that one is ever applied), the State with the legs and the raw wrench measured
-at the boundary goes up, and the embedded lower computer runs the period's substeps on the
-set-point the rules returned (the applied command's references; the coasting, the ramp to
-rest of a hold, or the E-stop's measured pose otherwise). Until the next boundary
-:meth:`LowerLink.listen_until` checks every datagram as it arrives: an E-stop latches in the
-rules at once. The period's plant motion is computed at its start, so the E-stop acts on
-the plant from the next boundary, at most one period (5 ms) later, as a drive whose
-200 Hz interface is read at its servo cycle.
+Per 5 ms period, at its boundary k: the rules decide (the coasting of the last set-point, the
+ramp to rest of a hold, the E-stop's measured pose, or a command that came too late for its
+own period), and the State with the legs and the raw wrench measured at the boundary goes
+up. Then the embedded lower computer runs the period's 1 ms substeps
+(:meth:`EmbeddedLower.run_substeps`): those that start before the command answering State k
+arrived on the boundary's set-point, from the first that starts after its arrival on the
+command's (a drive taking a new set-point at its next servo cycle), computed once the
+command is there (:meth:`LowerLink.listen_for_switch`), or once the substeps have started
+with nothing arrived. Until the next boundary :meth:`LowerLink.listen_until`
+checks every datagram as it arrives. An E-stop latches in the rules at once; one that
+arrives before the period's command stops the substeps from the one after its arrival, one
+that arrives after it (the period's substeps already computed) from the next boundary, at
+most 4 ms later.
 
 A fault the embedded servo latches (its output gate's ``gate_*`` / ``leg_*``, a diverged
 plant) holds the robot there (the drive's own reaction) and is reported as drive fault bit
@@ -43,6 +47,7 @@ import numpy as np
 from app.link.errors import LinkConfigError
 from app.link.lower_link import LowerLink
 from app.link.lower_rules import (
+    APPLY_AT,
     Address,
     LegLimits,
     LowerConfig,
@@ -82,7 +87,8 @@ class LowerSimConfig:
     """What lower-sim runs: its ``listen`` address, the only ``peer`` it accepts, the
     ``scenario`` whose start pose the plant starts at, the servo (``motion``), the fixed
     segment's ``misalignment`` ("X,Z,RX,RY,RZ" [mm, deg] or None), the noise ``seed``,
-    ``allow_remote`` (non-loopback addresses) and ``duration`` [s] (0: until stopped)."""
+    ``allow_remote`` (non-loopback addresses), ``duration`` [s] (0: until stopped) and
+    ``apply_at`` (when a command takes effect: app.link.lower_rules.LowerConfig)."""
 
     listen: Address
     peer: Address
@@ -92,6 +98,7 @@ class LowerSimConfig:
     seed: int = 0
     allow_remote: bool = False
     duration: float = 0.0
+    apply_at: str = "arrival"
 
     def __post_init__(self):
         for name in ("listen", "peer"):
@@ -104,6 +111,8 @@ class LowerSimConfig:
             raise LinkConfigError(f"controller must be one of {MOTIONS}, got {self.motion!r}")
         if not (np.isfinite(self.duration) and self.duration >= 0):
             raise LinkConfigError(f"duration must be >= 0 s, got {self.duration}")
+        if self.apply_at not in APPLY_AT:
+            raise LinkConfigError(f"apply_at must be one of {APPLY_AT}, got {self.apply_at!r}")
 
 
 def build_embedded(config: LowerSimConfig):
@@ -145,30 +154,68 @@ class LowerSim:
         self._stopped = False  # the embedded servo holds in its own E-stop
         self.periods = 0
         self.skipped = 0
+        self.overruns = 0  # boundaries served late by less than a period
         self.drive_faults: tuple[str, ...] = ()
         self.peak_contact_n = 0.0  # the largest pin/face contact force seen [N]
         self.phase = ""  # the docking phase after the last period
-        # per applied RUN command: (upper session, sequence, echo, newest State before the
-        # boundary, CRC-32 of its datagram): what an audit checks against what the upper sent
-        self.applied: list[tuple[int, int, int, int, int]] | None = [] if audit else None
+        self.run_since: float | None = None  # plant time [s] of the first period in RUN
+        self.docked_after: float | None = None  # [s] from run_since to the phase "docked"
+        # the peak contact force [N] until 1 s after docked: the docking experiment's window
+        self.peak_to_docked_1s = 0.0
+        # per applied RUN command: (upper session, sequence, echo, the newest State when it
+        # was applied, CRC-32 of its datagram's bytes before its CRC field (that of a whole
+        # valid datagram is the same constant for all), the first substep of its period it
+        # drove (n_sub: none, applied from the next boundary), its arrival after that State
+        # [us]): what an audit checks against what the upper sent
+        self.applied: list[tuple[int, ...]] | None = [] if audit else None
         self.measured = embedded.measure()
 
-    def _follow(self, sp: Setpoint):
-        """Run one period of the embedded lower computer on the rules' set-point."""
+    def _command(self, sp: Setpoint):
+        """The embedded lower computer's command for the rules' set-point."""
         from app.lower.interface import LegCommand
 
         emb = self.embedded
         if sp.drive_state is DriveState.ESTOP:
-            command = LegCommand(np.array(sp.length), self._zero, self._zero, mode="estop")
             self._stopped = True
-        else:
-            if self._stopped:  # CLEAR_ESTOP applied: the servo restarts from the measured legs
-                emb.clear()
-                emb.arm()
-                self._stopped = False
-                self.drive_faults = ()
-            command = LegCommand(np.array(sp.length), np.array(sp.rate), np.array(sp.accel))
-        m = emb.period(command, None)
+            return LegCommand(np.array(sp.length), self._zero, self._zero, mode="estop")
+        if self._stopped:  # CLEAR_ESTOP applied: the servo restarts from the measured legs
+            emb.clear()
+            emb.arm()
+            self._stopped = False
+            self.drive_faults = ()
+        return LegCommand(np.array(sp.length), np.array(sp.rate), np.array(sp.accel))
+
+    def _follow(self, sp: Setpoint):
+        """Run the period on the rules' set-point ``sp`` until the period's command (or an
+        E-stop) arrives, then on that from the first substep that starts after its arrival,
+        the rest of the period at once. The substeps before the arrival cannot depend on it,
+        so this is what stepping each substep at its wall time gives. Listened for until
+        the last substep but one starts (then those started run) and then until the last
+        starts: at most one substep is left to compute in the period's last millisecond.
+        With ``apply_at`` "boundary" the whole period runs at once at its start (an E-stop
+        then stops the drives from the next boundary)."""
+        emb, rules, n = self.embedded, self.rules, self.embedded.n_sub
+        before = self._command(sp)
+        emb.begin_period(None)
+        k, switch = 0, None
+        if rules.config.apply_at == "boundary":  # the whole period at once, at its start
+            emb.run_substeps(before, n)
+            k = n
+        for stop in (n - 2, n - 1):  # listen until substep ``stop`` starts; nothing arrived:
+            if stop < k:  # ... the substeps up to it (they have started) run on ``sp``
+                continue
+            switch = self.link.listen_for_switch(rules.substep_start_ns(stop))
+            if switch is not None:
+                break
+            k = stop + 1
+            emb.run_substeps(before, k)
+        if switch is not None:
+            j = max(k, switch.substep)
+            if j > k:
+                emb.run_substeps(before, j)
+            self._audit(switch.setpoint, rules.newest_state, j)
+            emb.run_substeps(self._command(switch.setpoint), n)
+        m = emb.end_period()
         if m.sim is not None:
             if m.sim.contact is not None:
                 force = float(m.sim.contact.max_contact_force)
@@ -181,24 +228,42 @@ class LowerSim:
         return m
 
     def boundary(self, periods: int = 1) -> None:
-        """One period boundary: decide, send the State measured now, run the period."""
+        """One period boundary: decide, send the State measured now, run the period (each
+        substep at its start, switched to the State's answer from the substep after it
+        arrived)."""
         m = self.measured
         newest = self.rules.newest_state
         sp = self.link.period(
             m.leg_lengths, m.leg_rates, m.wrench_raw, int(m.wrench_sample) & 0xFFFFFFFF, periods
         )
+        self._audit(sp, newest, self.embedded.n_sub)
+        start = m.time
+        self.measured = self._follow(sp)
+        self.periods += 1
+        if self.run_since is None and self.rules.drive_state is DriveState.RUN:
+            self.run_since = start
+        if self.docked_after is None and self.run_since is not None and self.phase == "docked":
+            self.docked_after = self.measured.time - self.run_since
+        if self.docked_after is None or (
+            self.measured.time - self.run_since <= self.docked_after + 1.0
+        ):
+            self.peak_to_docked_1s = self.peak_contact_n
+
+    def _audit(self, sp: Setpoint, newest: int, substep: int) -> None:
         cmd = sp.command
         applied = cmd is not None and cmd.mode is Mode.RUN and sp.drive_state is DriveState.RUN
         if self.applied is not None and applied:
-            crc = zlib.crc32(encode_command(cmd))
-            self.applied.append((cmd.session, cmd.sequence, cmd.echo, newest, crc))
-        self.measured = self._follow(sp)
-        self.periods += 1
+            crc = zlib.crc32(encode_command(cmd)[:-4])  # its content (its CRC field)
+            rtt = self.rules.applied_rtt_us
+            self.applied.append((cmd.session, cmd.sequence, cmd.echo, newest, crc, substep, rtt))
 
     def run(self, stop: threading.Event, duration: float = 0.0) -> None:
-        """Serve at real time until ``stop`` is set (or ``duration`` [s] has passed); a
-        boundary that comes late skips the periods it missed (counted as missed by the
-        rules), it never bursts to catch up."""
+        """Serve at real time until ``stop`` is set (or ``duration`` [s] has passed). A
+        period whose substeps end after the next boundary was due (its last substep is
+        computed in the period's last millisecond when no command came) sends the next State
+        at once, late by the overrun (counted in ``overruns``); a boundary more than a
+        period late skips the periods it missed (counted as missed by the rules). It never
+        bursts to catch up."""
         due = start = self._clock()
         end = start + round(duration * 1e9) if duration > 0 else None
         periods = 1
@@ -206,11 +271,13 @@ class LowerSim:
             self.boundary(periods)
             due += self._period_ns
             now, periods = self._clock(), 1
-            if now > due:
-                skipped = (now - due) // self._period_ns + 1
+            if now > due + self._period_ns:
+                skipped = (now - due) // self._period_ns
                 due += skipped * self._period_ns
                 periods += skipped
                 self.skipped += skipped
+            elif now > due:
+                self.overruns += 1
             self.link.listen_until(due)
 
     def summary(self) -> str:
@@ -218,14 +285,22 @@ class LowerSim:
         c = self.link.counts()
         dropped = ", ".join(f"{r} {n}" for r, n in c.dropped) or "none"
         faults = ", ".join(self.drive_faults) or "none"
+        docked = ""
+        if self.docked_after is not None:
+            docked = (
+                f" (docked {self.docked_after:.3f} s after the first period in RUN; peak "
+                f"contact force until 1 s after {self.peak_to_docked_1s:.1f} N)"
+            )
         return (
             f"lower-sim: session {self.rules.session:#010x}, {self.periods} periods "
-            f"({self.skipped} skipped), received {c.received}, accepted {c.accepted}, "
-            f"applied {c.applied}, dropped {c.dropped_total} ({dropped}), missed {c.missed}, "
+            f"({self.skipped} skipped, {self.overruns} served late), received {c.received}, "
+            f"accepted {c.accepted}, applied {c.applied}, dropped {c.dropped_total} "
+            f"({dropped}), missed {c.missed} "
+            f"(late {c.late}), "
             f"timeouts {c.timeouts}, holds {c.holds}, peer restarts {c.peer_restarts}, "
             f"E-stops {c.estops}, drive faults {faults}, final state "
             f"{self.rules.drive_state.name}, peak contact force {self.peak_contact_n:.1f} N, "
-            f"phase {self.phase or 'none'}"
+            f"phase {self.phase or 'none'}{docked}"
         )
 
     def write_audit(self, path) -> None:
@@ -242,7 +317,9 @@ def start(config: LowerSimConfig, session: int | None = None, audit: bool = Fals
     try:
         embedded = build_embedded(config)
         rules = LowerRules(
-            LowerConfig(peer=config.peer, limits=leg_limits(embedded.geometry)),
+            LowerConfig(
+                peer=config.peer, limits=leg_limits(embedded.geometry), apply_at=config.apply_at
+            ),
             session or new_session_id(),
         )
         return LowerSim(embedded, LowerLink(transport, rules), audit=audit)
@@ -311,11 +388,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=_seconds, default=0.0, help="stop after [s]; 0: run on")
     p.add_argument("--allow-remote", action="store_true", help="allow non-loopback addresses")
     p.add_argument(
+        "--apply-at",
+        default="arrival",
+        choices=APPLY_AT,
+        help="a command takes effect from the substep after its arrival (default) or from the "
+        "next boundary, one period later (the protocol's first timing)",
+    )
+    p.add_argument(
         "--audit",
         default=None,
         metavar="PATH",
         help="at exit, write every applied RUN command (upper session, sequence, echo, newest "
-        "State, CRC-32 of its datagram) to PATH, one JSON list per line",
+        "State, CRC-32 of its datagram before its CRC field, the first substep of its period it "
+        "drove (5: from the next boundary), its arrival after that State [us]) to PATH, one "
+        "JSON list per line",
     )
     p.add_argument(
         "--rt-priority",
@@ -339,6 +425,7 @@ def run_from_args(args: argparse.Namespace) -> int:
             seed=args.seed,
             allow_remote=args.allow_remote,
             duration=args.duration,
+            apply_at=args.apply_at,
         )
         sim = start(config, audit=bool(args.audit))
     except LinkConfigError as exc:

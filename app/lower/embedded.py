@@ -115,6 +115,18 @@ class _BatchConstants(NamedTuple):
         )
 
 
+class _PeriodPart:
+    """A period being run in parts (mutable, internal): its ``start`` time [s], the
+    ``injected`` wrench, the next substep to run, the feed-forward, the last part's
+    (contact wrench, contact), and whether it stopped early."""
+
+    __slots__ = ("contact", "done", "dyn", "injected", "next", "start")
+
+    def __init__(self, start: float, injected: np.ndarray):
+        self.start, self.injected, self.next = start, injected, 0
+        self.dyn, self.contact, self.done = None, (_ZERO6, None), False
+
+
 class EmbeddedLower:
     """The simulated lower computer (see the module docstring); a :class:`LowerComputer`.
 
@@ -174,6 +186,7 @@ class EmbeddedLower:
         self._batch_constants = _BatchConstants.of(self)
         self.last_command: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._batch_command = None  # (commanded, lengths, rates, phase) of a batched run
+        self._part: _PeriodPart | None = None  # the period being run (begin_period)
         self.last_error = ""  # the message of the last internal error
         p, R = self.plant.platform_pose()
         self.reset(p.copy(), R.copy())
@@ -209,6 +222,35 @@ class EmbeddedLower:
     def period(self, command: LegCommand, injected: np.ndarray | None) -> Measured:
         if type(command) is not LegCommand:
             raise LowerError(f"need a LegCommand, got {type(command).__name__}")
+        self.begin_period(injected)
+        self.run_substeps(command, self.n_sub)
+        return self.end_period()
+
+    def period_switching(
+        self, before: LegCommand, after: LegCommand, switch: int, injected: np.ndarray | None
+    ) -> Measured:
+        """One period whose references switch at substep ``switch``: substeps 0 ..
+        ``switch`` - 1 follow ``before``, ``switch`` .. ``n_sub`` - 1 follow ``after`` (a
+        drive that takes a new set-point at its next servo cycle, the command having arrived
+        within the period: app/link/lower_sim.py). ``switch`` = 0 is :meth:`period`
+        (``before`` unused), ``switch`` = ``n_sub`` runs the whole period on ``before``. The
+        same as :meth:`begin_period`, :meth:`run_substeps` of each part, :meth:`end_period`."""
+        if type(switch) is not int or not 0 <= switch <= self.n_sub:
+            raise LowerError(f"switch must be an integer in 0..{self.n_sub}, got {switch!r}")
+        for command in (before, after):
+            if type(command) is not LegCommand:
+                raise LowerError(f"need a LegCommand, got {type(command).__name__}")
+        self.begin_period(injected)
+        if switch:
+            self.run_substeps(before, switch)
+        self.run_substeps(after, self.n_sub)
+        return self.end_period()
+
+    def begin_period(self, injected: np.ndarray | None = None) -> None:
+        """Start a period to be run in parts (:meth:`run_substeps`, then :meth:`end_period`):
+        a lower computer that steps its substeps as the wall clock reaches them. ``injected``
+        as :meth:`period`'s. The servo's feed-forward is the nominal model at the pose
+        measured at the period's start, for all its substeps."""
         if injected is None:
             injected = self._no_injection
         elif (
@@ -217,7 +259,53 @@ class EmbeddedLower:
             or injected.dtype != np.float64
         ):
             raise LowerError(f"injected must be a float ({self.n_sub}, 6) array, got {injected!r}")
+        self._part = _PeriodPart(self.plant.time, injected)
+
+    def run_substeps(self, command: LegCommand, end: int) -> None:
+        """Run the period's next substeps, up to (not including) ``end``, on ``command``: its
+        references extrapolated from the period's start (tau = k * plant_dt at substep k),
+        its mode taking effect at the first of them (an "estop" holds the legs measured
+        then)."""
+        part = self._part
+        if part is None:
+            raise LowerError("no period begun (begin_period)")
+        if type(command) is not LegCommand:
+            raise LowerError(f"need a LegCommand, got {type(command).__name__}")
+        first = part.next
+        if type(end) is not int or not first <= end <= self.n_sub:
+            raise LowerError(f"end must be an integer in {first}..{self.n_sub}, got {end!r}")
         self._follow_mode(command.mode)
+        part.next = end
+        if part.done or first == end:
+            return
+        if round((self.plant.time - part.start) / self.plant_dt) < first:
+            part.done = True  # an earlier part stopped early (a diverged plant): the period too
+            return
+        try:
+            if part.dyn is None:  # the first part: at the period's start
+                part.dyn = self.nominal.leg_dynamics(*self.plant.platform_pose())
+            ref = self._references(command)
+            part.contact = self._substeps(ref, part.dyn, part.injected, first, end)
+        except (RobotError, ControlError) as exc:  # a fault, never a crash
+            self.last_error = f"lower: {exc}"
+            self._add_fault("internal_error")
+            taken = round((self.plant.time - part.start) / self.plant_dt)
+            part.contact = self._safe_period(part.injected, taken)
+            part.done = True
+
+    def end_period(self) -> Measured:
+        """End the period begun (every substep run): measured at its end."""
+        part = self._part
+        if part is None or part.next != self.n_sub:
+            raise LowerError("the period's substeps are not all run (run_substeps)")
+        self._part = None
+        self._sim = self._telemetry(*part.contact)
+        self._measured = None
+        return self.measure()
+
+    def _references(self, command: LegCommand) -> tuple:
+        """(lengths, rates (n_sub, 6) [m, m/s] at each substep, the acceleration (6,)
+        [m/s^2]) the servo follows for ``command`` in the drive's present state."""
         if self.drive == "run":
             legs, l_dot, l_ddot = command.length_ref, command.rate_ref, command.accel_ref
         else:
@@ -225,19 +313,7 @@ class EmbeddedLower:
         rows = np.empty((2, self.n_sub, 6))
         taus, half_squares = self._substep_times, self._substep_half_squares
         substep_references(legs, l_dot, l_ddot, taus, half_squares, rows)
-        ref = (rows[0], rows[1], l_ddot)  # the substeps' lengths, rates; the acceleration
-        start = self.plant.time
-        try:
-            dyn = self.nominal.leg_dynamics(*self.plant.platform_pose())
-            contact_wrench, contact = self._substeps(ref, dyn, injected)
-        except (RobotError, ControlError) as exc:  # a fault, never a crash
-            self.last_error = f"lower: {exc}"
-            self._add_fault("internal_error")
-            taken = round((self.plant.time - start) / self.plant_dt)
-            contact_wrench, contact = self._safe_period(injected, taken)
-        self._sim = self._telemetry(contact_wrench, contact)
-        self._measured = None
-        return self.measure()
+        return rows[0], rows[1], l_ddot
 
     def configure(
         self,
@@ -432,23 +508,27 @@ class EmbeddedLower:
             self._phase = next_phase(self._phase, contact, self.docking_params)
         return (contact.wrench if contact is not None else _ZERO6), contact
 
-    def _substeps(self, ref: tuple, dyn, injected: np.ndarray):
-        """The period's substeps; ``ref`` = (lengths, rates (n, 6) [m, m/s] at each substep,
-        the period's acceleration (6,) [m/s^2])."""
+    def _substeps(self, ref: tuple, dyn, injected: np.ndarray, first: int, end: int):
+        """The period's substeps ``first`` .. ``end`` - 1; ``ref`` = (lengths, rates (n, 6)
+        [m, m/s] at each substep of the period, its acceleration (6,) [m/s^2])."""
         plant, h = self.plant, self.plant_dt
         p_fix, R_fix = self.fixed_face
-        lengths, rates, _ = ref
-        start, contact = 0, None
+        lengths, rates, l_ddot = ref
+        start, contact = first, None
         if self._safe_hold is None and self._blend is None and self.motion in _BATCHED:
+            part, inj = ref, injected
+            if first or end != self.n_sub:  # a part of the period: its substeps' rows
+                part, inj = (lengths[first:end], rates[first:end], l_ddot), injected[first:end]
             try:
-                start, contact = self._batched_substeps(ref, dyn, injected)
+                taken, contact = self._batched_substeps(part, dyn, inj)
             except PlantDivergedError:
                 self._fault("plant_diverged")
                 return _ZERO6, None
+            start += taken
         gated, step = self._gated_command, plant.step_in_contact
         model, docking = self.contact, self.docking_params
         t0 = plant.time - start * h
-        for k in range(start, self.n_sub):  # the general path, substep by substep
+        for k in range(start, end):  # the general path, substep by substep
             t = t0 + k * h
             x, x_dot = plant.leg_lengths, plant.leg_velocities
             u, _, _ = gated(x, x_dot, lengths[k], rates[k], ref, dyn, t)
@@ -495,7 +575,7 @@ class EmbeddedLower:
         )  # fmt: skip
         self._batch_command = (commanded, lengths, rates, phase)
         try:
-            taken = self.plant.run_steps(self.n_sub, forces)
+            taken = self.plant.run_steps(lengths.shape[0], forces)
         except PlantDivergedError:
             # as the general path: the controller has run for the step that diverged, the
             # phase has not (it advances after a step), the period's contact is not reported

@@ -25,10 +25,11 @@ RT = 10  # SCHED_FIFO priority of both ends
 ROOT = Path(__file__).resolve().parents[3]
 # a short docking run that reaches contact and docks (the full one is 23 s of sim time): 0.2 s
 # still, 1 s approach, 8 s insertion (the full run's takes 15 s), 0.3 s held; docked at ~7.5 s,
-# peak contact ~61 N. Not shorter: the link's one period of transport delay (the command
-# answering State k drives period k+1) destabilises a faster insertion's force loop: with a
-# 4 s insertion the embedded run docks at 61 N, the same run one period late collides
-# rigidly at ~250 N (docs/lower_sim.md, "Latency"; stewart-dock bench link_latency_docking)
+# peak contact ~61 N. Not shorter: the link's transport delay (the command answering State k
+# drives period k from the substep after its arrival; a late one from the next boundary, one
+# period late) destabilises a faster insertion's force loop: with a 4 s insertion the
+# embedded run docks at 61 N, the same run one period late collides rigidly at ~250 N
+# (docs/lower_sim.md, "Latency"; stewart-dock bench link_latency_docking)
 SHORT_DOCKING = (("wait", 0.2), ("approach_time", 1.0), ("insert_time", 8.0), ("tail", 0.3))
 SHORT_DOCKING_S = 9.5
 MISALIGNMENT = "2,-1,0.3,0,0.2"
@@ -94,10 +95,13 @@ class Child:
 class LowerSimChild(Child):
     """``stewart-dock lower-sim`` on ``port``, accepting only ``peer_port``."""
 
-    def __init__(self, port, peer_port, audit: Path | None = None, scenario="docking"):
+    def __init__(
+        self, port, peer_port, audit: Path | None = None, scenario="docking", apply_at="arrival"
+    ):
         argv = [
             "lower-sim", "--listen", f"127.0.0.1:{port}", "--peer", f"127.0.0.1:{peer_port}",
             "--scenario", scenario, f"--misalignment={MISALIGNMENT}", "--rt-priority", str(RT),
+            "--apply-at", apply_at,
         ]  # fmt: skip
         if audit is not None:
             argv += ["--audit", str(audit)]
@@ -109,7 +113,7 @@ class LowerSimChild(Child):
         out = self.stop()
         line = next(x for x in out.splitlines() if x.startswith("lower-sim: session"))
         counts = {k: int(v) for v, k in re.findall(r"(\d+) (periods|applied|missed)", line)}
-        for key in ("received", "accepted", "applied", "missed", "timeouts", "holds"):
+        for key in ("received", "accepted", "applied", "missed", "late", "timeouts", "holds"):
             counts[key] = int(re.search(rf"{key} (\d+)", line).group(1))
         counts["peer_restarts"] = int(re.search(r"peer restarts (\d+)", line).group(1))
         dropped = re.search(r"dropped (\d+) \(([^)]*)\)", line)
@@ -144,14 +148,15 @@ class ProxyChild(Child):
 
 
 def recording(remote: RemoteLower) -> dict:
-    """Record every Command the upper sends: {(session, sequence): CRC-32 of its bytes}."""
+    """Record every Command the upper sends: {(session, sequence): CRC-32 of its bytes
+    before its CRC field} (that of a whole valid datagram is the constant 0x2144DF1C)."""
     sent = {}
     transport = remote.link.transport
     send = transport.send
 
     def recording_send(data, to=None):
         cmd = decode_command(data)
-        sent[(cmd.session, cmd.sequence)] = zlib.crc32(data)
+        sent[(cmd.session, cmd.sequence)] = zlib.crc32(data[:-4])
         return send(data, to)
 
     transport.send = recording_send
@@ -162,7 +167,7 @@ def audit_violations(applied_log, sent) -> list[str]:
     """Every applied command must answer the newest State, come in order, and be bit for bit
     one the upper sent."""
     out, last = [], {}
-    for session, sequence, echo, newest, crc in applied_log:
+    for session, sequence, echo, newest, crc, *_when in applied_log:
         if echo != newest:
             out.append(f"seq {sequence} echoes {echo}, newest was {newest}")
         if sequence <= last.get(session, 0):
