@@ -20,15 +20,13 @@ import argparse
 import os
 import re
 import resource
-import shutil
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "browser"))
-from conftest import CHROMIUM_ARGS, click_tab, control_id, open_console
+from conftest import bench_browser, click_tab, control_id, open_console
 
 
 def _cpu_seconds() -> float:
@@ -134,24 +132,11 @@ def main() -> None:
     parser.add_argument("--browsers", type=int, nargs="+", default=[1, 3])
     parser.add_argument("--modes", nargs="+", default=["process", "thread"])
     args = parser.parse_args()
-    from playwright.sync_api import sync_playwright
-
-    chromium = shutil.which("chromium")
-    if chromium is None:
-        raise SystemExit("chromium is missing: run scripts/setup.sh")
     rows = []
-    with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
-        context = pw.chromium.launch_persistent_context(
-            profile,
-            executable_path=chromium,
-            headless=True,
-            args=list(CHROMIUM_ARGS),
-            viewport={"width": 1600, "height": 1000},
-        )
+    with bench_browser(1600, 1000) as context:
         for mode in args.modes:
             for n in args.browsers:
                 rows.append(measure(mode, n, args.seconds, context))
-        context.close()
     print(f"{args.seconds:.0f} s window per row, 1600x1000 pages, pid {os.getpid()}, "
           f"load average {os.getloadavg()[0]:.1f}")  # fmt: skip
     print(

@@ -26,16 +26,14 @@ from __future__ import annotations
 import argparse
 import os
 import resource
-import shutil
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "browser"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "app" / "link"))
-from conftest import CHROMIUM_ARGS, open_console
+from conftest import bench_browser, open_console
 from lowersim_harness import LowerSimChild, free_port
 
 
@@ -125,23 +123,10 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--modes", nargs="+", default=["thread", "process"])
     args = parser.parse_args()
-    from playwright.sync_api import sync_playwright
-
-    chromium = shutil.which("chromium")
-    if chromium is None:
-        raise SystemExit("chromium is missing: run scripts/setup.sh")
     rows = []
-    with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
-        context = pw.chromium.launch_persistent_context(
-            profile,
-            executable_path=chromium,
-            headless=True,
-            args=list(CHROMIUM_ARGS),
-            viewport={"width": 1600, "height": 1000},
-        )
+    with bench_browser(1600, 1000) as context:
         for mode in args.modes:
             rows.append(measure(mode, args.seconds, context))
-        context.close()
     print(f"console --robot udp to lower-sim, one chromium page, {args.seconds:.0f} s window per "
           f"mode, load average {os.getloadavg()[0]:.1f}")  # fmt: skip
     print(

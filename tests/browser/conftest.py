@@ -8,6 +8,7 @@ WebGL renders through SwiftShader; the console is built with ``environment_map=F
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import tempfile
 import time
@@ -68,6 +69,29 @@ def browser():
         finally:
             context.close()
             pw.stop()
+
+
+@contextlib.contextmanager
+def bench_browser(width: int = 1600, height: int = 1000):
+    """A headless Debian chromium context with the tests' flags and a ``width`` x ``height``
+    viewport [px], for the benchmarks that drive real pages (closed on exit)."""
+    from playwright.sync_api import sync_playwright
+
+    chromium = shutil.which("chromium")
+    if chromium is None:
+        raise SystemExit("chromium is missing: run scripts/setup.sh")
+    with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
+        context = pw.chromium.launch_persistent_context(
+            profile,
+            executable_path=chromium,
+            headless=True,
+            args=list(CHROMIUM_ARGS),
+            viewport={"width": width, "height": height},
+        )
+        try:
+            yield context
+        finally:
+            context.close()
 
 
 def make_runtime():
