@@ -166,6 +166,14 @@ class ReplayRuntime:
             for e in self.source.events
             if e.get("kind") == "command" and e.get("accepted") and e.get("changes")
         )
+        # the fault list's history from the audit trail: a latched fault adds its name, the
+        # loop's fresh start (clear, reset, new scenario: the run state back to paused or
+        # running out of estop or fault) empties it, as DockingLoop._start does
+        self._fault_events = [
+            (float(e.get("t", 0.0)), e["kind"], str(e.get("detail", "")))
+            for e in self.source.events
+            if e.get("kind") in ("fault", "run_state")
+        ]
         self._clock = clock
         self._lock = threading.Lock()
         self.playing = False
@@ -249,6 +257,21 @@ class ReplayRuntime:
                 params[key] = _tupled(new)
         return tuple(params.items())
 
+    def faults_at(self, t: float) -> tuple[str, ...]:
+        """The loop's latched faults at sim time ``t``, from the recorded events."""
+        faults: list[str] = []
+        for t_event, kind, detail in self._fault_events:
+            if t_event > t:
+                break
+            if kind == "fault":
+                if detail not in faults:
+                    faults.append(detail)
+            else:
+                old, _, new = detail.partition(" -> ")
+                if old in ("estop", "fault") and new in ("paused", "running"):
+                    faults.clear()
+        return tuple(faults)
+
     def snapshot(self, m: dict) -> Snapshot:
         face = np.array(_t6(m["face_actual"]))
         p_face, R = self._pose_to_matrix(face)
@@ -282,6 +305,7 @@ class ReplayRuntime:
             contact_force_max=float(m["contact_force_max"]),
             pin_depths=_t6(m["pin_depths"]),
             params=self.params_at(float(m["t"])),
+            faults=self.faults_at(float(m["t"])),
         )
 
 

@@ -124,3 +124,28 @@ def test_a_console_on_a_replay_disables_its_robot_controls_and_compares(server, 
     console.update()
     assert console.scene is not None
     replay.stop()
+
+
+def test_the_replay_shows_the_faults_the_loop_had(tmp_path):
+    """The fault list of every replayed tick equals the live snapshot's: none, the E-stop
+    latched, none again after the operator's clear (from the recorded events)."""
+    path = tmp_path / "f.mcap"
+    rt = Runtime(LoopConfig(scenario="tracking", sensor_noise=False), speed=0.0, run=True)
+    rt.submit(Command.make(RECORD_START, path=str(path)))
+    live = []
+    for k in range(300):
+        if k == 60:
+            rt.submit(Command.make("estop", client="viser-1"))
+        if k == 240:  # held still since the E-stop: at rest
+            rt.submit(Command.make("clear_estop", client="viser-1"))
+            rt.submit(Command.make("run", client="viser-1"))
+        live.append(rt.step_once())
+    rt.submit(Command.make(RECORD_STOP))
+    rt.step_once()
+    faults = [snap.faults for snap in live]
+    assert faults[0] == () and "estop" in faults[100] and faults[-1] == ()  # all three seen
+    replay = ReplayRuntime(path)
+    for snap in live:
+        played = replay.snapshot(replay.source.at(snap.t))
+        assert played.tick == snap.tick and played.faults == snap.faults, snap.t
+    replay.stop()
