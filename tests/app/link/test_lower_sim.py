@@ -122,13 +122,21 @@ def _docked_like(counts, embedded_peak):
 
 
 def test_a_docking_run_over_the_link_docks_like_the_embedded_one(tmp_path, embedded):
-    run = Over(tmp_path)
-    try:
-        records = run.run(TICKS)
-        status = run.remote.status()
-        counts = run.finish()
-    finally:
-        run.kill()
+    for attempt in range(2):
+        (tmp_path / f"attempt{attempt}").mkdir()
+        run = Over(tmp_path / f"attempt{attempt}")
+        try:
+            records = run.run(TICKS)
+            status = run.remote.status()
+            counts = run.finish()
+        finally:
+            run.kill()
+        # with nothing lost on loopback, a link timeout (3 periods without a State) or a lower
+        # hold (20 without a command) is this shared machine stalling a process (lower-sim
+        # then serves most periods late: 1354 of 2055 in one CI run, beside a chromium
+        # benchmark), not the link; that run is done again once, the second judged in full
+        if status.fault not in ("link_timeout", "lower_hold"):
+            break
     assert counts["phase"] == "docked", (counts["line"], run.loop.faults, status)
     _docked_like(counts, embedded)
     assert status.kind == "udp" and status.fault is None and status.rtt_p99_ms > 0
