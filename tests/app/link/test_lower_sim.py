@@ -113,6 +113,12 @@ class Over:
                 child.proc.kill()
 
 
+# runs of a test that a process stall may end (a link timeout or a lower hold where the link
+# loses too little for either): CI's 2-core machines stalled one such run in each of its last
+# two runs of this file, once two runs in a row
+STALL_ATTEMPTS = 3
+
+
 def _docked_like(counts, embedded_peak):
     assert counts["phase"] == "docked", counts["line"]
     assert abs(counts["peak_contact_n"] - embedded_peak) <= 0.10 * embedded_peak, (
@@ -122,7 +128,7 @@ def _docked_like(counts, embedded_peak):
 
 
 def test_a_docking_run_over_the_link_docks_like_the_embedded_one(tmp_path, embedded):
-    for attempt in range(2):
+    for attempt in range(STALL_ATTEMPTS):
         (tmp_path / f"attempt{attempt}").mkdir()
         run = Over(tmp_path / f"attempt{attempt}")
         try:
@@ -134,7 +140,8 @@ def test_a_docking_run_over_the_link_docks_like_the_embedded_one(tmp_path, embed
         # with nothing lost on loopback, a link timeout (3 periods without a State) or a lower
         # hold (20 without a command) is this shared machine stalling a process (lower-sim
         # then serves most periods late: 1354 of 2055 in one CI run, beside a chromium
-        # benchmark), not the link; that run is done again once, the second judged in full
+        # benchmark), not the link; that run is done again, up to STALL_ATTEMPTS runs, the
+        # last judged in full
         if status.fault not in ("link_timeout", "lower_hold"):
             break
     assert counts["phase"] == "docked", (counts["line"], run.loop.faults, status)
@@ -160,7 +167,7 @@ def test_through_the_proxy_it_docks_or_holds_safely(tmp_path, embedded, impairme
     # arrive in a period's 4th millisecond, and a 3-4 ms delay makes the admittance loop
     # unstable in free space (sensor_saturated in the approach; docs/lower_sim.md, "Latency");
     # the rules under loss and jitter are what this test is about
-    for attempt in range(2):
+    for attempt in range(STALL_ATTEMPTS):
         (tmp_path / f"attempt{attempt}").mkdir()
         run = Over(tmp_path / f"attempt{attempt}", apply_at="boundary", **impairment)
         try:
@@ -172,8 +179,8 @@ def test_through_the_proxy_it_docks_or_holds_safely(tmp_path, embedded, impairme
         # at 1 % loss three States lost in a row (the upper's 15 ms watchdog) come once in
         # ~1e6 periods, twenty commands in a row (the lower's hold) never: a link timeout or
         # a lower hold there is this shared machine stalling a process (seen in CI's run:
-        # lower-sim skipped 104 periods), not the impairment; that run is done again once,
-        # and the second is judged in full
+        # lower-sim skipped 104 periods), not the impairment; that run is done again, up to
+        # STALL_ATTEMPTS runs, and the last is judged in full
         stalled = impairment["loss"] <= 0.01 and status.fault in ("link_timeout", "lower_hold")
         if not stalled:
             break
