@@ -44,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.link.cli_args import address_arg, seconds_arg
 from app.link.errors import LinkConfigError
 from app.link.lower_link import LowerLink
 from app.link.lower_rules import (
@@ -57,7 +58,6 @@ from app.link.lower_rules import (
 )
 from app.link.protocol import DriveState, Mode, encode_command, new_session_id
 from app.link.realtime import freeze_heap, set_realtime
-from app.link.robot_options import address
 from app.link.udp import UdpTransport, is_loopback
 
 DRIVE_FAULT = 1 << 16  # fault bit: the embedded servo latched a fault (named on stderr)
@@ -347,31 +347,14 @@ class ServeThread(threading.Thread):
             self.join(timeout=5.0)
 
 
-def _address_arg(text: str) -> Address:
-    try:
-        return address(text)
-    except LinkConfigError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from exc
-
-
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (np.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"must be >= 0 s, got {text}")
-    return value
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``lower-sim`` subcommand's options (argparse exits with code 2 on a bad one)."""
     p.add_argument(
-        "--listen", type=_address_arg, required=True, help="HOST:PORT this lower computer binds"
+        "--listen", type=address_arg, required=True, help="HOST:PORT this lower computer binds"
     )
     p.add_argument(
         "--peer",
-        type=_address_arg,
+        type=address_arg,
         required=True,
         help="HOST:PORT of the upper computer (its --listen, or a link-proxy's --lower-side): "
         "the only source accepted",
@@ -385,7 +368,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "write --misalignment=-3,3,0.5,-0.5,0.5",
     )
     p.add_argument("--seed", type=int, default=0, help="sensor noise seed")
-    p.add_argument("--duration", type=_seconds, default=0.0, help="stop after [s]; 0: run on")
+    p.add_argument("--duration", type=seconds_arg, default=0.0, help="stop after [s]; 0: run on")
     p.add_argument("--allow-remote", action="store_true", help="allow non-loopback addresses")
     p.add_argument(
         "--apply-at",

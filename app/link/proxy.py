@@ -24,10 +24,11 @@ import threading
 import time
 from collections.abc import Sequence
 
+from app.link.cli_args import endpoint_arg, seconds_arg
 from app.link.errors import LinkConfigError
 from app.link.impaired import Impairer, Impairment
 from app.link.lower_rules import Address
-from app.link.udp import UdpTransport, is_loopback, parse_address
+from app.link.udp import UdpTransport, is_loopback
 
 DOWN, UP = 0, 1  # upper -> lower (commands), lower -> upper (States)
 
@@ -130,13 +131,6 @@ class LinkProxy:
         self.close()
 
 
-def _address(text: str) -> Address:
-    try:
-        return parse_address(text)
-    except LinkConfigError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from exc
-
-
 def _probability(text: str) -> float:
     try:
         p = float(text)
@@ -157,31 +151,23 @@ def _milliseconds(text: str) -> float:
     return v
 
 
-def _seconds(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0.0 <= v <= 1e7:
-        raise argparse.ArgumentTypeError(f"must be >= 0 s, got {text}")
-    return v
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``link-proxy`` subcommand's options (argparse exits with code 2 on a bad one)."""
     p.add_argument(
-        "--upper-side", type=_address, required=True, help="HOST:PORT the upper sends to"
+        "--upper-side", type=endpoint_arg, required=True, help="HOST:PORT the upper sends to"
     )
     p.add_argument(
         "--lower-side",
-        type=_address,
+        type=endpoint_arg,
         required=True,
         help="HOST:PORT the proxy sends to the lower from (the lower computer's --peer)",
     )
-    p.add_argument("--lower", type=_address, required=True, help="HOST:PORT of the lower computer")
+    p.add_argument(
+        "--lower", type=endpoint_arg, required=True, help="HOST:PORT of the lower computer"
+    )
     p.add_argument(
         "--upper",
-        type=_address,
+        type=endpoint_arg,
         default=None,
         help="HOST:PORT the upper computer listens on (States go there; default: the source "
         "of the last command, so nothing flows until the upper speaks)",
@@ -193,7 +179,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reorder", type=_probability, default=0.0, help="probability")
     p.add_argument("--corrupt", type=_probability, default=0.0, help="probability (one bit)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--duration", type=_seconds, default=0.0, help="stop after [s]; 0: run on")
+    p.add_argument("--duration", type=seconds_arg, default=0.0, help="stop after [s]; 0: run on")
     p.add_argument("--allow-remote", action="store_true", help="allow non-loopback addresses")
 
 

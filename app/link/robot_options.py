@@ -14,26 +14,12 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 
+from app.link.cli_args import address, address_arg
 from app.link.errors import LinkConfigError
 from app.link.lower_rules import Address
-from app.link.udp import is_loopback, parse_address
+from app.link.udp import is_loopback
 
 ROBOTS = ("sim", "udp")
-
-
-def address(text: str) -> Address:
-    """``HOST:PORT`` with an IPv4 host (or ``localhost``) and a port in 1..65535."""
-    host, port = parse_address(text)
-    if port == 0:
-        raise LinkConfigError(f"port must be in 1..65535, got 0 in {text!r}")
-    return host, port
-
-
-def _address_arg(text: str) -> Address:
-    try:
-        return address(text)
-    except LinkConfigError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from exc
 
 
 @dataclass(frozen=True)
@@ -79,14 +65,14 @@ def add_robot_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--lower",
-        type=_address_arg,
+        type=address_arg,
         default=None,
         metavar="HOST:PORT",
         help="with --robot udp: the lower computer's address (e.g. stewart-dock lower-sim)",
     )
     p.add_argument(
         "--listen",
-        type=_address_arg,
+        type=address_arg,
         default=None,
         metavar="HOST:PORT",
         help="with --robot udp: the address this side binds (the lower computer's peer address)",
